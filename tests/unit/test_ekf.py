@@ -5,7 +5,8 @@ import pytest
 
 from swarm_agent.localization.bearing_model import (MIN_DISTANCE, bearing_jacobian,
                                                     predicted_bearing)
-from swarm_agent.localization.kalman import information_update, joseph_update
+from swarm_agent.localization.kalman import (cholesky_update, forward_substitution,
+                                             information_update, joseph_update)
 from swarm_agent.localization.paper import PaperEKF, inflated_sigma, lambda_max
 from swarm_msgs_py.types import NoiseSpec
 
@@ -79,6 +80,55 @@ def test_joseph_keeps_psd_with_precise_measurements_of_a_vague_state():
     np.testing.assert_array_equal(Pn, np.swapaxes(Pn, -1, -2))
     w = np.linalg.eigvalsh(Pn)
     assert np.all(w > -1e-9 * np.max(np.abs(P)))
+
+
+def test_forward_substitution_equals_a_general_solve():
+    rng = np.random.default_rng(5)
+    L = np.linalg.cholesky(random_spd(rng, (7, 3), 9))
+    B = rng.normal(size=(7, 3, 9, 4))
+    np.testing.assert_allclose(forward_substitution(L, B), np.linalg.solve(L, B), rtol=1e-12,
+                               atol=1e-12)
+    # One factor against a batch of right-hand sides (broadcast), and a single matrix.
+    np.testing.assert_allclose(forward_substitution(L[0, 0], B[:, 0]),
+                               np.linalg.solve(L[0, 0], B[:, 0]), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match='shape'):
+        forward_substitution(L, B[..., :5, :])
+
+
+@pytest.mark.parametrize('factor', ['cholesky', 'lu fallback'])
+def test_cholesky_update_equals_joseph(factor, monkeypatch):
+    rng = np.random.default_rng(6)
+    n, m = 7, 4
+    x = rng.normal(size=(40, n))
+    P = random_spd(rng, (40,), n, 1e-2)
+    H = rng.normal(size=(40, m, n)) * 50.0
+    r = rng.uniform(1e-4, 1e-2, (40, m))
+    nu = rng.normal(size=(40, m)) * 0.1
+    PHt = P @ np.swapaxes(H, -1, -2)
+    S = H @ PHt + r[:, None, :] * np.eye(m)
+    if factor == 'lu fallback':           # a batch that Cholesky refuses takes the LU inverse
+        def refuse(a):
+            raise np.linalg.LinAlgError('not positive definite')
+        monkeypatch.setattr(np.linalg, 'cholesky', refuse)
+    xc, Pc = cholesky_update(x, P, PHt, S, nu)
+    xj, Pj = joseph_update(x, P, H, r, nu)
+    np.testing.assert_allclose(xc, xj, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(Pc, Pj, rtol=1e-8, atol=1e-15)
+    np.testing.assert_array_equal(Pc, np.swapaxes(Pc, -1, -2))
+    assert np.min(np.linalg.eigvalsh(Pc)) > 0.0
+
+
+def test_cholesky_update_keeps_psd_where_joseph_does():
+    # The regime of test_joseph_keeps_psd_with_precise_measurements_of_a_vague_state.
+    rng = np.random.default_rng(3)
+    n = 8
+    P = random_spd(rng, (200,), n, 1e3)
+    H = rng.normal(size=(200, 3, n))
+    PHt = P @ np.swapaxes(H, -1, -2)
+    S = H @ PHt + 1e-10 * np.eye(3)
+    _, Pn = cholesky_update(np.zeros((200, n)), P, PHt, S, np.zeros((200, 3)))
+    np.testing.assert_array_equal(Pn, np.swapaxes(Pn, -1, -2))
+    assert np.all(np.linalg.eigvalsh(Pn) > -1e-9 * np.max(np.abs(P)))
 
 
 def test_information_update_tolerates_a_known_state():

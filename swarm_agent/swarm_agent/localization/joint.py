@@ -29,7 +29,7 @@ The protocol of one time-step k, for every agent (the same order in the study an
       ``follow_noise`` while following.
    b. The anchor (an agent whose position is known and shared with zero covariance) is a
       landmark at its shared position: one more bearing, against a known point.
-   c. The N-1 own bearings update X^i (Joseph form, innovations wrapped to (-pi, pi]).
+   c. The N-1 own bearings update X^i (innovations wrapped to (-pi, pi]).
    d. The reported estimate of the own position is a one-shot fusion of X^i with the peers'
       shared priors, their covariances inflated by ``fusion_inflation`` (they are correlated
       with X^i and with one another, which a 2 x 2 covariance cannot say). The fusion is never
@@ -45,12 +45,17 @@ The protocol of one time-step k, for every agent (the same order in the study an
    ``ray_length``); peers enter X^i, uncorrelated, at their second shared estimate (the first
    is their uninformed start) with its covariance.
 
-Numerics: the Joseph form keeps P symmetric PSD; pairs closer than ``MIN_DISTANCE`` are skipped
-(no NaN for coincident agents); collinear agents only leave some directions unobserved.
+Numerics: the bearing update is the Joseph product's value at the optimal gain, through the
+Cholesky factor of S (:func:`~.kalman.cholesky_update`), with P H^T and S formed from the sparse
+H; the report's covariance is a Cholesky factor's square (PSD by construction); P stays
+symmetric. Pairs closer than ``MIN_DISTANCE`` are skipped (no NaN for coincident agents);
+collinear agents only leave some directions unobserved.
 
 The filter is batched: every array carries a leading batch shape, one element per (run, agent)
 filter; ``agent_ids`` says which agent each element is. :class:`~.agent.AgentLocalizer` wraps a
-single element for a ROS node.
+single element for a ROS node. The own position is the last slot of X^i, so every element's own
+rows and columns are one slice. ``tests/unit/test_ekf_joint_reference.py`` keeps the previous,
+dense formulation (dense H, LU inverses, Joseph products) and checks that both agree to rounding.
 """
 
 from __future__ import annotations
@@ -63,7 +68,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm_msgs_py.types import NoiseSpec
 
 from .bearing_model import MIN_DISTANCE, bearing_jacobian, wrap_angle
-from .kalman import joseph_update, symmetrize
+from .kalman import cholesky_update, symmetrize
 
 #: Variance [m^2] standing in for "no measurement" where a block must stay invertible.
 _NO_INFO = 1.0
@@ -91,6 +96,12 @@ class PeerEstimates:
     previous_position: NDArray[np.float64] | None = None
     previous_covariance: NDArray[np.float64] | None = None
     valid: NDArray[np.bool_] | None = None
+
+
+def _finite(x: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Return where positions x (..., 2) and covariances P (..., 2, 2) are all finite."""
+    return np.isfinite(x[..., 0] + x[..., 1] + P[..., 0, 0] + P[..., 0, 1] + P[..., 1, 0]
+                       + P[..., 1, 1])
 
 
 def ray_prior(anchor: NDArray[np.float64], bearing: NDArray[np.float64],
@@ -212,18 +223,25 @@ class JointEKF:
         cyc = (self.ids[:, None] + np.arange(1, N)[None, :]) % N       # (M, N-1), cyclic
         if anchor is not None:
             cyc = cyc[cyc != anchor].reshape(M, N - 2)
-        self.members = np.sort(np.concatenate([self.ids[:, None], cyc[:, :k]], axis=1), axis=1)
+        # The peers in id order, then the agent itself: its own slot is the last one, so
+        # that every element's own rows and columns are the same slice.
+        self.members = np.concatenate([np.sort(cyc[:, :k], axis=1), self.ids[:, None]], axis=1)
         S = self.members.shape[1]
-        # Every element holds the same agents (all of them): gather by a plain index.
-        self._common = self.members[0] if np.all(self.members == self.members[:1]) else None
-        self.own = np.argmax(self.members == self.ids[:, None], axis=1)  # (M,) own slot
-        self._own_cols = 2 * self.own[:, None] + np.arange(2)
+        self.own = np.full(M, S - 1)                                     # (M,) own slot
+        # The bearing rows of the update: the peers' slots, then the anchor (index S of the
+        # positions it is measured against).
+        self._rows = np.arange(S - 1) if anchor is None else np.append(np.arange(S - 1), S)
+        # Where the peers' 2 x 2 blocks lie in the fusion's matrix (row, column indices).
+        blk = 2 * np.arange(S - 1)[:, None, None] + np.zeros((1, 2, 2), dtype=int)
+        self._peer_rc = ((blk + np.arange(2)[None, :, None]).reshape(-1),
+                         (blk + np.arange(2)[None, None, :]).reshape(-1))
         x0 = np.broadcast_to(np.asarray(x0, dtype=float), self.batch_shape + (2,)).reshape(M, 2)
         P0 = np.broadcast_to(np.asarray(P0, dtype=float),
                              self.batch_shape + (2, 2)).reshape(M, 2, 2)
         self.X = np.zeros((M, S, 2))
-        self.X[self._m, self.own] = x0
+        self.X[:, -1] = x0
         self.P = np.zeros((M, 2 * S, 2 * S))
+        self._Z = np.empty((M, 2 * S + 1, 2 * S + 1))
         self._set_block(self.own, P0, np.ones(M, dtype=bool))
         # What the agent reports (its own position) and what it shares now.
         self.report_x, self.report_P = x0.copy(), P0.copy()
@@ -246,10 +264,7 @@ class JointEKF:
 
     def _gather(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         """Pick the member agents' entries (M, S, ...) out of per-agent data (M, N, ...)."""
-        if self._common is not None:
-            return a[:, self._common]
-        idx = self.members.reshape(self.members.shape + (1,) * (a.ndim - 2))
-        return np.take_along_axis(a, idx, axis=1)
+        return a[self._m[:, None], self.members]
 
     def _out(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         return a.reshape(self.batch_shape + a.shape[1:]).copy()
@@ -259,9 +274,9 @@ class JointEKF:
         """Propagate the own position with the measured step d_i [m], shape B + (2,) (Eq. 1)."""
         d = np.asarray(odometry, dtype=float).reshape(-1, 2)
         sv2 = self.noise.sigma_v ** 2
-        self.X[self._m, self.own] += d
-        c = self._own_cols
-        self.P[self._m[:, None], c, c] += sv2
+        self.X[:, -1] += d
+        self.P[:, -2, -2] += sv2
+        self.P[:, -1, -1] += sv2
         self.shared_x = self.report_x + d
         self.shared_P = self.report_P + sv2 * np.eye(2)
         self.step += 1
@@ -286,12 +301,11 @@ class JointEKF:
         """
         N, M = self.n_agents, self._m.size
         S = self.members.shape[1]
-        m, own = self._m, self.own
         sv2 = self.noise.sigma_v ** 2
         z_all = np.asarray(bearings, dtype=float).reshape(M, N)
         y_all = np.asarray(peers.position, dtype=float).reshape(M, N, 2)
         B_all = np.asarray(peers.covariance, dtype=float).reshape(M, N, 2, 2)
-        ok_all = np.all(np.isfinite(y_all), -1) & np.all(np.isfinite(B_all), (-1, -2))
+        ok_all = _finite(y_all, B_all)
         if peers.valid is not None:
             ok_all = ok_all & np.asarray(peers.valid, dtype=bool).reshape(M, N)
         y, By, z = self._gather(y_all), self._gather(B_all), self._gather(z_all)
@@ -304,11 +318,10 @@ class JointEKF:
             px = self._gather(np.asarray(peers.previous_position, dtype=float).reshape(M, N, 2))
             pP = self._gather(np.asarray(peers.previous_covariance,
                                          dtype=float).reshape(M, N, 2, 2))
-            have = np.all(np.isfinite(px), -1) & np.all(np.isfinite(pP), (-1, -2))
+            have = _finite(px, pP)
             ref_x = np.where(have[..., None], px, ref_x)
             ref_P = np.where(have[..., None, None], pP, ref_P)
-        moving = valid & self._known & np.all(np.isfinite(ref_x), -1) \
-            & np.all(np.isfinite(ref_P), (-1, -2))
+        moving = valid & self._known & _finite(ref_x, ref_P)
         self.X += np.where(moving[..., None], y - np.nan_to_num(ref_x), 0.0)
         # Known peers without a new estimate (or without a reference) move blind: a step of
         # unknown direction.
@@ -341,8 +354,8 @@ class JointEKF:
             if self.ray_init and self.step <= 1 and np.any(anchor_ok):
                 x_r, P_r = ray_prior(xa, np.nan_to_num(z_all[:, a]), self.field,
                                      self.noise.sigma_theta, self.ray_length)
-                self.X[m[anchor_ok], own[anchor_ok]] = x_r[anchor_ok]
-                self._set_block(own, P_r, anchor_ok)
+                self.X[anchor_ok, -1] = x_r[anchor_ok]
+                self._set_block(self.own, P_r, anchor_ok)
             # The anchor is one more bearing, against a known position.
             pos = np.concatenate([self.X, xa[:, None]], axis=1)            # (M, S+1, 2)
             z = np.concatenate([z, z_all[:, a, None]], axis=1)
@@ -350,50 +363,98 @@ class JointEKF:
         else:
             pos, usable = self.X, valid & self._known
 
-        # (c) the own bearings, Joseph form.
-        xi = self.X[m, own]
+        # (c) the own bearings.
+        xi = self.X[:, -1]
         h, g, ok = bearing_jacobian(xi[:, None, :], pos, MIN_DISTANCE)
         use = usable & ok & np.isfinite(z)
-        g = g * use[..., None]
-        nu = np.where(use, wrap_angle(np.where(use, z, 0.0) - h), 0.0)
-        rows = pos.shape[1]
-        H = np.zeros((M, rows, S, 2))
-        H[:, :S] = -g[:, :S, None, :] * np.eye(S)[None, :, :, None]       # d z_ij / d x_j
-        H[m, :, own, :] += g                                                # d z_ij / d x_i
-        r = np.full((M, rows), self.noise.sigma_theta ** 2)
-        x, self.P = joseph_update(self.X.reshape(M, 2 * S), self.P, H.reshape(M, rows, 2 * S),
-                                  r, nu)
-        self.X = x.reshape(M, S, 2)
+        g = (g * use[..., None])[:, self._rows]
+        nu = np.where(use, wrap_angle(np.where(use, z, 0.0) - h), 0.0)[:, self._rows]
+        if self._rows.size:
+            self.X, self.P = self._bearing_update(g, nu)
 
         # (d) the report: a one-shot fusion with the peers' shared priors.
         fuse = valid & self._known
         self.report_x, self.report_P = self._fuse(y, By, fuse)
         self.shared_x, self.shared_P = self.report_x.copy(), self.report_P.copy()
 
+    def _bearing_update(self, g: NDArray[np.float64], nu: NDArray[np.float64]
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Return X^i and P after the bearings with gradients g (M, b, 2), innovations nu.
+
+        Row r < S - 1 is the bearing of the peer in slot r, the last row (with an anchor) the
+        anchor's. The Jacobian is sparse: row r is g_r at the own slot and -g_r at slot r (the
+        anchor's row only the former), so P H^T and S = H P H^T + R are formed from P's own
+        rows and the peers' diagonal blocks instead of by dense products.
+        """
+        M, S = self.X.shape[:2]
+        n, p = 2 * S, S - 1
+        P4 = self.P.reshape(M, S, 2, n)
+        HP = g @ P4[:, -1]                                    # (M, b, n): the own part ...
+        gp = g[:, :p, None, :]                                # (M, p, 1, 2)
+        HP[:, :p] -= (gp @ P4[:, :p])[:, :, 0]                # ... minus the peer's
+        Sb = HP[:, :, -2:] @ np.swapaxes(g, -1, -2)           # S = H (H P)^T, alike
+        HP4 = HP[:, :, :-2].reshape(M, -1, p, 2)
+        Sb[:, :, :p] -= HP4[..., 0] * g[:, None, :p, 0] + HP4[..., 1] * g[:, None, :p, 1]
+        b = np.arange(g.shape[1])
+        Sb[:, b, b] += self.noise.sigma_theta ** 2
+        x, P = cholesky_update(self.X.reshape(M, n), self.P, np.swapaxes(HP, -1, -2), Sb, nu)
+        return x.reshape(M, S, 2), P
+
     def _fuse(self, y: NDArray[np.float64], By: NDArray[np.float64], fuse: NDArray[np.bool_]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Return the own marginal of X^i fused with the peers' estimates y (of x_j, j in fuse)."""
+        """Return the own marginal of X^i fused with the peers' estimates y (of x_j, j in fuse).
+
+        With the peers' measurement noise Ry_j = alpha B_j, A = P_ff + Ry (f: the fused peers'
+        coordinates), C = P_of and the innovations nu = y_f - x_f, the own posterior is
+        x_o + C A^-1 nu and P_oo - C A^-1 C^T (the Joseph product's value for the optimal gain).
+        Both come out of one Cholesky factorisation of
+
+            Z = [[A, C^T, nu], [C, P_oo, 0], [nu^T, 0, c]] = L L^T:
+
+        L_oo L_oo^T = P_oo - C A^-1 C^T (so the covariance is PSD by construction) and
+        -L_oo l_o, with l_o the own part of the last row of L, is the gain times nu. The last
+        diagonal entry only has to make Z positive definite: c = 1 + 2 nu^T Ry^-1 nu is more
+        than nu^T (P_f|o + Ry)^-1 nu. Peers not fused get an identity block with no coupling.
+        """
         M, S = self.X.shape[:2]
-        n = 2 * S
-        f2 = np.repeat(fuse, 2, axis=1).astype(float)                   # (M, n)
-        PHt = self.P * f2[:, None, :]              # P H^T, H the selection of the fused peers
-        Sm = PHt * f2[:, :, None]
-        Ry = np.where(fuse[..., None, None], self.alpha * By + 1e-12 * np.eye(2),
-                      _NO_INFO * np.eye(2))                              # (M, S, 2, 2)
-        blocks = np.arange(S)
-        for a in range(2):
-            for b in range(2):
-                Sm[:, 2 * blocks + a, 2 * blocks + b] += Ry[..., a, b]
-        nu = (np.where(fuse[..., None], y - self.X, 0.0)).reshape(M, n)
-        own_rows = PHt[self._m[:, None], self._own_cols]                 # (M, 2, n)
-        sol = np.linalg.solve(Sm, np.concatenate([np.swapaxes(own_rows, -1, -2),
-                                                  nu[..., None]], axis=-1))
-        K = np.swapaxes(sol[..., :2], -1, -2)                            # (M, 2, n)
-        x = self.X[self._m, self.own] + np.einsum('man,mn->ma', own_rows, sol[..., 2])
-        # Joseph form of the own marginal: A = E_i - K H, and K R K^T with R block-diagonal.
-        A = -K * f2[:, None, :]
-        A[self._m[:, None], np.arange(2)[None, :], self._own_cols] += 1.0
-        Kb = np.swapaxes(K.reshape(M, 2, S, 2), 1, 2) * fuse[..., None, None]  # (M, S, 2, 2)
-        KRK = (Kb @ Ry @ np.swapaxes(Kb, -1, -2)).sum(axis=1)
-        P = A @ self.P @ np.swapaxes(A, -1, -2) + KRK
-        return x, symmetrize(P)
+        n, f = 2 * S, 2 * (S - 1)
+        Z = self._Z                                           # a buffer: no page faults
+        Z[:, :n, :n] = self.P
+        Ry = self.alpha * By[:, :-1] + 1e-12 * np.eye(2)                # (M, S-1, 2, 2)
+        rr, cc = self._peer_rc
+        Z[:, rr, cc] += Ry.reshape(M, -1)
+        nu = (y[:, :-1] - self.X[:, :-1]).reshape(M, f)
+        det = Ry[..., 0, 0] * Ry[..., 1, 1] - Ry[..., 0, 1] * Ry[..., 1, 0]
+        nu2 = nu.reshape(M, S - 1, 2)
+        q = (Ry[..., 1, 1] * nu2[..., 0] ** 2 + Ry[..., 0, 0] * nu2[..., 1] ** 2
+             - (Ry[..., 0, 1] + Ry[..., 1, 0]) * nu2[..., 0] * nu2[..., 1]) / det
+        fp = fuse[:, :-1]
+        if not np.all(fp):
+            w = np.repeat(fp, 2, axis=1).astype(float)                   # (M, f)
+            Z[:, :f, :n] *= w[:, :, None]
+            Z[:, :n, :f] *= w[:, None, :]
+            i = np.arange(f)
+            Z[:, i, i] += _NO_INFO * (1.0 - w)
+            nu = nu * w
+            q = np.where(fp, q, 0.0)
+        Z[:, :f, n] = nu
+        Z[:, n, :f] = nu
+        Z[:, f:n, n] = 0.0
+        Z[:, n, f:n] = 0.0
+        Z[:, n, n] = 1.0 + 2.0 * q.sum(axis=1)
+        xo = self.X[:, -1]
+        try:
+            L = np.linalg.cholesky(Z)
+        except np.linalg.LinAlgError:
+            # Not numerically positive definite (rounding in P): the same posterior by LU.
+            C = Z[:, f:n, :f]
+            sol = np.linalg.solve(Z[:, :f, :f], np.concatenate(
+                [np.swapaxes(C, -1, -2), nu[..., None]], axis=-1))
+            return xo + (C @ sol[..., 2:])[..., 0], symmetrize(self.P[:, f:, f:]
+                                                               - C @ sol[..., :2])
+        Loo, lo = L[:, f:n, f:n], L[:, n, f:n]
+        x = xo - (Loo @ lo[..., None])[..., 0]
+        a, b, d = Loo[:, 0, 0], Loo[:, 1, 0], Loo[:, 1, 1]
+        P = np.empty((M, 2, 2))
+        P[:, 0, 0], P[:, 0, 1], P[:, 1, 0], P[:, 1, 1] = a * a, a * b, a * b, b * b + d * d
+        return x, P

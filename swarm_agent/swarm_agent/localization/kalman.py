@@ -24,7 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['information_update', 'joseph_update', 'symmetrize']
+__all__ = ['cholesky_update', 'forward_substitution', 'information_update', 'joseph_update',
+           'symmetrize']
 
 
 def symmetrize(P: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -72,6 +73,47 @@ def joseph_update(x: NDArray[np.float64], P: NDArray[np.float64], H: NDArray[np.
     return x + np.einsum('...nm,...m->...n', K, nu), symmetrize(P_new)
 
 
+def cholesky_update(x: NDArray[np.float64], P: NDArray[np.float64], PHt: NDArray[np.float64],
+                    S: NDArray[np.float64], nu: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Kalman update from P H^T and S = H P H^T + R, through the Cholesky factor of S.
+
+    With S = L L^T, V = P H^T L^-T and v = L^-1 nu: ``x+ = x + V v`` and ``P+ = P - V V^T``,
+    the value of the Joseph product (:func:`joseph_update`) at the optimal gain
+    K = P H^T S^-1 (K S K^T = K H P = V V^T). For a caller that forms P H^T and S from the
+    structure of a sparse H, and for batches of small matrices, where numpy's Cholesky and a
+    vectorised triangular inversion cost a third of its LU inverse. P+ is symmetric by
+    construction when P is; it is PSD to rounding, as the expanded Joseph product is (the
+    tests cross-check the two). A batch with an S that is not numerically positive definite
+    falls back to the LU inverse.
+
+    Parameters
+    ----------
+    x : ndarray, shape (..., n)
+    P : ndarray, shape (..., n, n)
+    PHt : ndarray, shape (..., n, m)
+    S : ndarray, shape (..., m, m)
+        Symmetric positive definite.
+    nu : ndarray, shape (..., m)
+
+    Returns
+    -------
+    x, P : the posterior mean (..., n) and covariance (..., n, n).
+    """
+    m = S.shape[-1]
+    try:
+        Li = forward_substitution(np.linalg.cholesky(S), np.broadcast_to(np.eye(m), S.shape))
+    except np.linalg.LinAlgError:
+        K = PHt @ np.linalg.inv(symmetrize(S))
+        return (x + np.einsum('...nm,...m->...n', K, nu),
+                symmetrize(P - K @ np.swapaxes(PHt, -1, -2)))
+    V = PHt @ np.swapaxes(Li, -1, -2)
+    v = Li @ nu[..., None]
+    P_new = V @ np.swapaxes(V, -1, -2)
+    np.subtract(P, P_new, out=P_new)
+    return x + (V @ v)[..., 0], P_new
+
+
 def information_update(x: NDArray[np.float64], P: NDArray[np.float64],
                        Y: NDArray[np.float64], b: NDArray[np.float64]
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -98,3 +140,35 @@ def information_update(x: NDArray[np.float64], P: NDArray[np.float64],
                          f'b {b.shape}')
     P_new = symmetrize(np.linalg.solve(np.eye(n) + P @ Y, P))
     return x + np.einsum('...nm,...m->...n', P_new, b), P_new
+
+
+def forward_substitution(L: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return L^-1 B for lower-triangular L, batched over the leading axes.
+
+    numpy has no batched triangular solve, and ``np.linalg.solve`` pays a general LU per small
+    matrix; this loops over the m rows of L instead, each step one vectorised update of the
+    whole batch (the batch axis innermost, so every step touches contiguous memory).
+
+    Parameters
+    ----------
+    L : ndarray, shape (..., m, m)
+        Lower triangular with a non-zero diagonal (a Cholesky factor).
+    B : ndarray, shape (..., m, k)
+
+    Returns
+    -------
+    ndarray, shape (..., m, k)
+    """
+    m = L.shape[-1]
+    if L.shape[-2] != m or B.shape[-2] != m:
+        raise ValueError(f'inconsistent shapes: L {L.shape}, B {B.shape}')
+    batch = np.broadcast_shapes(L.shape[:-2], B.shape[:-2])
+    Lt = np.moveaxis(np.broadcast_to(L, batch + L.shape[-2:]).reshape((-1, m, m)), 0, -1)
+    Lt = np.ascontiguousarray(Lt)                                     # (m, m, batch)
+    X = np.moveaxis(np.broadcast_to(B, batch + B.shape[-2:]).reshape((-1, m, B.shape[-1])),
+                    0, -1).copy()                                      # (m, k, batch)
+    for i in range(m):
+        X[i] /= Lt[i, i]
+        if i + 1 < m:
+            X[i + 1:] -= Lt[i + 1:, i, None, :] * X[i]
+    return np.moveaxis(X, -1, 0).reshape(batch + B.shape[-2:])
