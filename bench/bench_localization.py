@@ -37,7 +37,7 @@ def one(cfg: StudyConfig, label: str) -> dict:
     steps = cfg.steps
     agent_steps = cfg.runs * cfg.agents * cfg.steps
     rows = {result['variant']: result} | result['baselines']
-    est = {name: {'filter_wall_s': r['filter_wall_s'],
+    est = {name: {'filter_wall_s': r['filter_wall_s'], 'filter_cpu_s': r['filter_cpu_s'],
                   'agent_steps_per_s': agent_steps / max(r['filter_wall_s'], 1e-9),
                   'mean_error_mm': r['mean_error_mm'], 'diverged_runs': r['diverged_runs']}
            for name, r in rows.items()}
@@ -48,8 +48,9 @@ def one(cfg: StudyConfig, label: str) -> dict:
           f"({steps / wall:.0f} steps/s), cpu {cpu:.1f} s, load average up to {load:.1f}")
     for name, e in est.items():
         last = e['mean_error_mm'].get('1000', e['mean_error_mm'][str(steps)])
-        print(f"  {name:18s} {e['filter_wall_s']:7.1f} s  {e['agent_steps_per_s']:9.0f} "
-              f"agent-steps/s  error {last:7.1f} mm  diverged {e['diverged_runs']}")
+        print(f"  {name:18s} {e['filter_wall_s']:7.1f} s wall {e['filter_cpu_s']:7.1f} s cpu "
+              f"{e['agent_steps_per_s']:9.0f} agent-steps/s  error {last:7.1f} mm  diverged "
+              f"{e['diverged_runs']}")
     return out
 
 

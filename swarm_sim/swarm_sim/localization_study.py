@@ -32,7 +32,8 @@ absolute error is undefined (bearings and odometry leave the translation unobser
 ``mean_error_mm`` is the relative one; the ``joint`` variant then lets agent 0 fix the gauge
 (a pseudo-anchor at its dead-reckoned estimate), the others have no such help. A run has
 diverged if its error at the last step is above 50 mm. ``wall_s`` is the whole study's wall
-time, ``filter_wall_s`` each estimator's own share of it.
+time, ``filter_wall_s`` each estimator's own share of it and ``filter_cpu_s`` that share in
+CPU time (the process's; on a shared machine the wall time grows with the load).
 """
 
 from __future__ import annotations
@@ -142,6 +143,7 @@ class _Runner(abc.ABC):
     """One estimator over all runs: ``step`` once per time-step, ``estimate`` after it."""
 
     wall_s = 0.0
+    cpu_s = 0.0
 
     @abc.abstractmethod
     def step(self, meas: Measurements, truth: FloatArray) -> None:
@@ -349,9 +351,10 @@ def run_study(cfg: StudyConfig, progress: bool = False) -> tuple[dict[str, Any],
     runners = {}
     for name in names:
         key = '_main_paper' if name == cfg.main_name and cfg.variant == 'paper' else name
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         runners[name] = make[key](N, noise, x0.copy(), P0, anchor, state.positions)
         runners[name].wall_s = time.perf_counter() - t
+        runners[name].cpu_s = time.process_time() - c
     # Without an anchor the frame is unobservable from a random start (relative error); from
     # the known start it is the start's, and the error is absolute, as in a live run.
     headline = 'absolute' if anchor is not None or cfg.start == 'known' else 'relative'
@@ -362,9 +365,10 @@ def run_study(cfg: StudyConfig, progress: bool = False) -> tuple[dict[str, Any],
                   disable=not progress, leave=False):
         state, meas = world.step(world_rng, state)
         for name, runner in runners.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             runner.step(meas, state.positions)
             runner.wall_s += time.perf_counter() - t
+            runner.cpu_s += time.process_time() - c
             est, cov = runner.estimate()
             if k in marks:
                 m = error_measures(est, state.positions, anchor)
@@ -374,7 +378,7 @@ def run_study(cfg: StudyConfig, progress: bool = False) -> tuple[dict[str, Any],
                 curves[name][k - 1] = m[headline]
             else:
                 curves[name][k - 1] = error_measures(est, state.positions, anchor)[headline]
-    result = {name: _summary(at[name], curves[name], runners[name].wall_s, headline)
+    result = {name: _summary(at[name], curves[name], runners[name], headline)
               for name in names}
     out: dict[str, Any] = {
         'agents': N, 'runs': R, 'steps': K, 'seed': cfg.seed,
@@ -400,7 +404,7 @@ def run_study(cfg: StudyConfig, progress: bool = False) -> tuple[dict[str, Any],
     return out, curves
 
 
-def _summary(at: dict[int, dict[str, FloatArray]], curve: FloatArray, wall_s: float,
+def _summary(at: dict[int, dict[str, FloatArray]], curve: FloatArray, runner: _Runner,
              headline: str) -> dict[str, Any]:
     def per_step(key: str, f: Callable[[FloatArray], float], scale: float = 1e3
                  ) -> dict[str, float]:
@@ -413,7 +417,8 @@ def _summary(at: dict[int, dict[str, FloatArray]], curve: FloatArray, wall_s: fl
         'shape_mean_error_mm': per_step('shape', np.mean),
         'scale_factor': per_step('scale', np.mean, 1.0),
         'diverged_runs': int(np.sum(curve[-1] > DIVERGED)),
-        'filter_wall_s': wall_s,
+        'filter_wall_s': runner.wall_s,
+        'filter_cpu_s': runner.cpu_s,
     }
     if any('nees' in m for m in at.values()):
         s['nees_mean'] = per_step('nees', np.mean, 1.0)
