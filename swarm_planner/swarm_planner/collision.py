@@ -18,7 +18,8 @@ The bodies (world frame, metres, z up, the floor at z = 0):
 - ground obstacles: :class:`~swarm_msgs_py.types.Cylinder` and
   :class:`~swarm_msgs_py.types.Box` standing on the floor; spatial obstacles:
   :class:`~swarm_msgs_py.types.Sphere`; the field's four walls bound the agents' discs and the
-  load nodes (the field is convex, so nodes inside keep the platform and the rods inside).
+  load nodes (the field is convex, so nodes inside keep the platform and the rods inside);
+  they are obstacles too, moved inwards by the ``inflation``.
 
 Which checks use which tool:
 
@@ -28,7 +29,9 @@ Which checks use which tool:
   once. Signed distances and nearest points come from ``fcl.distance`` (GJK/EPA), except for
   an agent against a ground obstacle, which is exact planar geometry (both stand on the
   floor, so their footprints decide), giving a horizontal contact normal the crawl can use.
-- agent-agent: planar disc distances |x_i - x_j| - 2 r (numpy, exact).
+- agent-agent: planar disc distances |x_i - x_j| - 2 r - ``clearance`` (numpy, exact): the
+  agents' discs are kept ``clearance`` apart, a margin for the agents' estimation error as
+  the obstacles' inflation is (Sec. VI-A, :mod:`swarm_planner.inflation`).
 - rod-rod: closest points between the rods' axis segments (numpy, vectorised over all pairs);
   two rods meet when their axes come closer than 2 ``rod_radius``. The rods are thin, so rods
   of neighbouring agents, which start near each other and end at neighbouring nodes, meet only
@@ -77,8 +80,18 @@ class RobotGeometry:
     platform_thickness : float
         Thickness of the platform's prism along the load's z axis.
     inflation : float
-        Every obstacle is grown by this much (radius, height, half-size) before any check:
-        the Minkowski inflation of Sec. VI-A (0 = the obstacles as given).
+        Every obstacle is grown by this much (radius, height, half-size) and the walls are
+        moved inwards by it before any check: the Minkowski inflation of Sec. VI-A (0 = the
+        obstacles and the field as given).
+    clearance : float or None
+        The gap kept between two agents' discs, |x_i - x_j| >= 2 r + clearance [m]: the
+        room for the agents' estimation error between two agents, as the inflation is
+        against the obstacles (:mod:`swarm_planner.inflation`). None (the default): the
+        ``inflation``, so one margin serves against everything: the planner keeps
+        ``limits.inflation`` between agents, the agents stepping on their estimates
+        ``limits.agent_inflation``, the sim's truth none. The rods keep no clearance (a
+        rod's foot moves with its agent, whose disc keeps it; no rod-rod contact blocked a
+        step in the fig4 runs of docs/RESULTS.md).
     """
 
     agent_radius: float
@@ -86,6 +99,7 @@ class RobotGeometry:
     rod_radius: float = 0.005
     platform_thickness: float = 0.01
     inflation: float = 0.0
+    clearance: float | None = None
 
     def __post_init__(self) -> None:
         for name in ('agent_radius', 'agent_height', 'rod_radius', 'platform_thickness'):
@@ -94,6 +108,10 @@ class RobotGeometry:
                 raise ValueError(f'{name} must be a positive length, got {v!r}')
         if not np.isfinite(self.inflation) or self.inflation < 0.0:
             raise ValueError(f'inflation must be >= 0, got {self.inflation!r}')
+        if self.clearance is None:
+            object.__setattr__(self, 'clearance', float(self.inflation))
+        elif not np.isfinite(self.clearance) or self.clearance < 0.0:
+            raise ValueError(f'clearance must be >= 0, got {self.clearance!r}')
 
 
 @dataclass(frozen=True)
@@ -341,10 +359,11 @@ class CollisionWorld:
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent_height: float = 0.05,
                       rod_radius: float = 0.005, platform_thickness: float = 0.01,
-                      inflation: float = 0.0) -> CollisionWorld:
+                      inflation: float = 0.0, clearance: float | None = None
+                      ) -> CollisionWorld:
         """Build the world of a :class:`~swarm_msgs_py.types.Scenario`."""
         geometry = RobotGeometry(scenario.agent_radius, agent_height, rod_radius,
-                                 platform_thickness, inflation)
+                                 platform_thickness, inflation, clearance)
         return cls(scenario.platform.anchors, scenario.obstacles, scenario.field, geometry)
 
     # -- construction -------------------------------------------------------------------
@@ -479,16 +498,21 @@ class CollisionWorld:
 
     def _wall_distances(self, x: NDArray[np.float64], xp: NDArray[np.float64]
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Signed wall clearances of the agents' discs and of the nodes, shapes (N, 4)."""
-        lo, hi = self.field[:, 0], self.field[:, 1]
+        """Signed wall clearances of the agents' discs and of the nodes, shapes (N, 4).
+
+        The walls moved inwards by the inflation (the field's are obstacles too).
+        """
+        m = self.geometry.inflation
+        lo, hi = self.field[:, 0] + m, self.field[:, 1] - m
         da = np.hstack([x - lo, hi - x]) - self.geometry.agent_radius
         dn = np.hstack([xp[:, :2] - lo, hi - xp[:, :2]])
         return da, dn
 
     def _agent_distances(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """|x_i - x_j| - 2 r over the pairs i < j (the order of :attr:`_pairs`), shape (P,)."""
+        """|x_i - x_j| - 2 r - clearance over the pairs i < j (:attr:`_pairs`), shape (P,)."""
         d = x[self._pairs[:, 0]] - x[self._pairs[:, 1]]
-        return np.sqrt(np.einsum('ij,ij->i', d, d)) - 2.0 * self.geometry.agent_radius
+        g = self.geometry
+        return np.sqrt(np.einsum('ij,ij->i', d, d)) - (2.0 * g.agent_radius + g.clearance)
 
     def _rod_distances(self, x: NDArray[np.float64], xp: NDArray[np.float64]
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -515,7 +539,8 @@ class CollisionWorld:
             nodes when omitted.
         """
         x, xp = self._validate(agents, nodes)
-        lo, hi = self.field[:, 0], self.field[:, 1]
+        m = self.geometry.inflation
+        lo, hi = self.field[:, 0] + m, self.field[:, 1] - m
         r = self.geometry.agent_radius
         if np.any(x.min(axis=0) - r < lo) or np.any(x.max(axis=0) + r > hi) \
                 or np.any(xp[:, :2].min(axis=0) < lo) or np.any(xp[:, :2].max(axis=0) > hi):
@@ -618,6 +643,7 @@ class CollisionWorld:
         n = self.n_agents
         want = np.ones(n, dtype=bool) if parts is None else np.isin(np.arange(n), parts)
         ga = self.geometry.agent_radius
+        gc = ga + 0.5 * self.geometry.clearance     # an agent's disc and half the clearance
         h2 = 0.5 * self.geometry.agent_height
         out: list[Proximity] = []
         # Walls: an agent's disc (param 0) and a node (param 1).
@@ -643,7 +669,7 @@ class CollisionWorld:
                 ci = np.array([x[i, 0], x[i, 1], h2])
                 cj = np.array([x[j, 0], x[j, 1], h2])
                 out.append(Proximity('agent-agent', int(i), int(j), float(d_aa[k]),
-                                     ci - ga * nrm, cj + ga * nrm, nrm))
+                                     ci - gc * nrm, cj + gc * nrm, nrm))
             d_rr, s, t = self._rod_distances(x, xp)
             ground = np.column_stack([x, np.zeros(n)])
             for k in np.nonzero((d_rr < margin) & sel)[0]:
@@ -790,7 +816,7 @@ class CollisionWorld:
         h2 = 0.5 * g.agent_height
         out: list[Proximity] = []
         centre = np.array([x[i, 0], x[i, 1], h2])
-        lo, hi = self.field[:, 0], self.field[:, 1]
+        lo, hi = self.field[:, 0] + g.inflation, self.field[:, 1] - g.inflation
         d_walls = np.concatenate([x[i] - lo, hi - x[i]]) - g.agent_radius
         wall_normals = np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]])
         for w in np.nonzero(d_walls < margin)[0]:
@@ -803,12 +829,13 @@ class CollisionWorld:
                 continue
             v = x[i] - x[j]
             dist = float(np.hypot(v[0], v[1]))
-            d = dist - 2.0 * g.agent_radius
+            d = dist - 2.0 * g.agent_radius - g.clearance
             if d < margin:
                 nrm = np.append(v / max(dist, 1e-12), 0.0)
                 cj = np.array([x[j, 0], x[j, 1], h2])
-                out.append(Proximity('agent-agent', i, j, d, centre - g.agent_radius * nrm,
-                                     cj + g.agent_radius * nrm, nrm))
+                gc = g.agent_radius + 0.5 * g.clearance
+                out.append(Proximity('agent-agent', i, j, d, centre - gc * nrm,
+                                     cj + gc * nrm, nrm))
         lo_o, hi_o = self._obstacle_lo, self._obstacle_hi
         a_lo = np.array([x[i, 0] - g.agent_radius, x[i, 1] - g.agent_radius, 0.0])
         a_hi = np.array([x[i, 0] + g.agent_radius, x[i, 1] + g.agent_radius, g.agent_height])

@@ -14,6 +14,11 @@ may really be. The third part of the paper's sentence, "the load geometry at all
 orientations", is the platform's own shape, which the collision checks of
 :mod:`swarm_planner.collision` handle at every pose; it is not folded into the margin.
 
+The same reasoning holds for every other body the swarm must keep off on its estimates: the
+field's walls are moved inwards by the margin, and two agents' discs are kept the margin apart
+(:class:`swarm_planner.collision.RobotGeometry`, ``inflation`` and ``clearance``; the
+clearance is the inflation unless given). The sim's ground truth keeps none of it.
+
 :func:`inflate` returns a conservative superset of the Minkowski sum in the same obstacle type
 (the exact sum of a cylinder or a box with a ball has rounded edges): a cylinder grows by m in
 radius and height, a box by m on every side and on top (it stands on the floor), a sphere by

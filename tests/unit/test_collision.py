@@ -89,6 +89,34 @@ def test_agent_agent_disc_distance() -> None:
     np.testing.assert_allclose(prox[0].normal[:2], -np.array([np.cos(0.4), np.sin(0.4)]))
 
 
+def test_agents_keep_the_clearance() -> None:
+    """|x_i - x_j| >= 2 r + clearance, in every check (the pick-up's included)."""
+    agents, nodes, pose = placed(hexagon(), [1.5, 1.5, 0.2])
+    kept = world([], geometry=RobotGeometry(AGENT_RADIUS, clearance=0.02))
+    u = np.array([np.cos(0.4), np.sin(0.4)])
+    for gap, hit in ((2 * AGENT_RADIUS + 0.019, True), (2 * AGENT_RADIUS + 0.021, False)):
+        a = agents.copy()
+        a[1] = a[0] + gap * u
+        assert kept.collides(a, nodes, pose) is hit
+        assert (('agent-agent', 0, 1) in kinds(kept, a, nodes)) is hit
+        assert kept.agent_collides(a, 0) is hit
+        assert not world([]).collides(a, nodes, pose)            # bare discs: apart
+    prox = [c for c in kept.proximities(a, nodes, 0.01) if c.kind == 'agent-agent']
+    assert prox[0].distance == pytest.approx(0.001, abs=1e-12)
+    assert np.linalg.norm(prox[0].point - prox[0].other_point) == pytest.approx(0.001)
+    alone = [c for c in kept.agent_proximities(a, 0, 0.01) if c.kind == 'agent-agent']
+    assert alone[0].distance == pytest.approx(0.001, abs=1e-12)
+
+
+def test_clearance_follows_the_inflation_unless_given() -> None:
+    assert RobotGeometry(AGENT_RADIUS).clearance == 0.0
+    assert RobotGeometry(AGENT_RADIUS, inflation=0.03).clearance == 0.03
+    assert RobotGeometry(AGENT_RADIUS, inflation=0.03, clearance=0.0).clearance == 0.0
+    for bad in (-0.001, float('nan'), float('inf')):
+        with pytest.raises(ValueError, match='clearance'):
+            RobotGeometry(AGENT_RADIUS, clearance=bad)
+
+
 @pytest.mark.parametrize('x_obstacle, radius, expected', [
     (1.0 + 0.05 + 0.08 + 0.02, 0.08, 0.02),          # 2 cm clear
     (1.0 + 0.05 + 0.08 - 0.01, 0.08, -0.01),         # 1 cm into it
@@ -271,6 +299,21 @@ def test_inflation_grows_the_obstacles() -> None:
     assert not world([cylinder]).collides(agents, nodes, pose)
     grown = RobotGeometry(AGENT_RADIUS, inflation=0.03)
     assert world([cylinder], geometry=grown).collides(agents, nodes, pose)
+
+
+def test_inflation_moves_the_walls_in() -> None:
+    """The field's walls are obstacles too: an agent's disc keeps the inflation from them."""
+    agents, nodes, pose = placed(hexagon(), [0.5, 1.5, 0.2])
+    left = int(np.argmin(agents[:, 0]))
+    shift = agents[left, 0] - AGENT_RADIUS - 0.02          # that disc 2 cm from the wall
+    a, xp = agents - [shift, 0.0], nodes - [shift, 0.0, 0.0]
+    grown = world([], geometry=RobotGeometry(AGENT_RADIUS, inflation=0.03))
+    assert not world([]).collides(a, xp)
+    assert grown.collides(a, xp) and kinds(grown, a, xp) == {('wall', left, 0)}
+    prox = [c for c in grown.proximities(a, xp, 0.02) if c.kind == 'wall']
+    assert prox[0].distance == pytest.approx(-0.01, abs=1e-12)
+    alone = [c for c in grown.agent_proximities(a, left, 0.0) if c.kind == 'wall']
+    assert alone[0].distance == pytest.approx(-0.01, abs=1e-12)
 
 
 # -- gradients --------------------------------------------------------------------------
