@@ -36,6 +36,8 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import threading
+import time
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -47,11 +49,13 @@ from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, 
 
 from .cprm import goal_state, make_planner, Roadmap, RoadmapConfig
 from .cspace import CState, MoveError
-from .local_planner import LocalPlanner
+from .local_planner import LocalPlanner, sides
 
 #: Height [m] of a dead robot's body, an obstacle from then on: the collision model's agent
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
 DEAD_BODY_HEIGHT = 0.05
+#: The agents' twist at the goal [rad] (:func:`swarm_planner.cprm.goal_state`'s default).
+GOAL_TWIST = float(np.deg2rad(30.0))
 
 
 class DegradedError(ValueError):
@@ -161,9 +165,46 @@ def reduce(scenario: Scenario, dead: Iterable[int], agents: ArrayLike, pose: Loa
     return replace(reduced, start_pose=state.pose()), planner, state
 
 
+def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CState:
+    """Return c_f for a swarm that starts at ``start``: its carriers, its agents' sides.
+
+    The goal pose with the agents by the inverse kinematics at L (as
+    :func:`swarm_planner.cprm.goal_state`), with two choices made from the start:
+
+    - **the sides.** Every agent stands on the side of its node's rod (turned by +-30 deg
+      from the outward direction) that it stands on at the start (:func:`~swarm_planner.
+      local_planner.sides`): an agent cannot cross under its node's rod. The default
+      alternates by index, which after a death flips every agent after the dead one (in
+      oct8free without agent 2, agents 3-7), and the arc to such a goal blocks
+      (``'unreachable'``).
+    - **the carriers**, those of the start where that goal is admissible, else the weight's
+      choice. The agents follow way-points by their positions and hand the load over on the
+      way only where a step needs it; an agent that stands on its last way-point does not.
+      A goal with other carriers than the start's is reached with the start's, which hold
+      the load elsewhere: in oct8free the weight's choice frees rods 1 and 2 where the start
+      frees 2 and 5, and with rods 2 and 5 free the agents exactly on the goal's positions
+      hold the load 37 mm from the goal (the tolerance is 20 mm); the local planner's arc to
+      it ends on the start's carriers and fails (``'branch'``), so Swarm-CPRM detours
+      through other way-points.
+    """
+    side = sides(start).astype(float)
+    twist = GOAL_TWIST * np.where(side == 0, 1.0, side)
+    space = planner.space
+    for carrying in (np.flatnonzero(start.carrying), None):
+        try:
+            goal = space.initial_state(scenario.goal_pose, twist, carrying=carrying)
+        except MoveError:
+            continue
+        if not planner.violation(goal):
+            return goal
+    return goal_state(planner, scenario)
+
+
 def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
-           time_limit: float) -> Waypoints:
+           time_limit: float, clock: str = 'wall') -> Waypoints:
     """Run Swarm-CPRM for the reduced swarm from ``start`` to the scenario's goal.
+
+    ``clock`` is what ``time_limit`` [s] counts (:class:`~swarm_planner.cprm.RoadmapConfig`).
 
     Raises
     ------
@@ -171,11 +212,138 @@ def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
         No plan was found within ``time_limit`` [s].
     """
     roadmap = Roadmap(planner, reduced.field, 'crawl',
-                      config=RoadmapConfig(time_limit=time_limit))
-    result = roadmap.plan(start, goal_state(planner, reduced), np.random.default_rng(seed))
+                      config=RoadmapConfig(time_limit=time_limit, clock=clock))
+    result = roadmap.plan(start, held_goal(planner, reduced, start),
+                          np.random.default_rng(seed))
     if not result.solved:
         raise RuntimeError(f'Swarm-CPRM found no plan for {reduced.name}: {result.reason}')
     return Waypoints(tuple(s.configuration() for s in result.waypoints))
+
+
+def belief_tilt(platform: PlatformSpec, configuration: Configuration) -> float:
+    """Return the load's tilt [rad] in a believed configuration (the fitted pose's normal)."""
+    nz = float(fit_pose(platform, configuration).rotation[2, 2])
+    return float(np.arccos(np.clip(nz, -1.0, 1.0)))
+
+
+class Replanner:
+    """The planner's side of the re-plans: which request to plan, and planning it.
+
+    Every live agent asks, with its own belief of where the swarm stands; the beliefs differ
+    by the agents' estimation errors, and one of them may lie outside the admissible set
+    (tilted beyond the bound, say) where another does not. So a request is not final: for each
+    set of dead agents the untried requests are planned one after the other, the least tilted
+    belief first, until one gives a plan. Used by the planner node (from its worker thread)
+    and by the in-process runner, so both follow the same policy.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The full swarm's scenario.
+    seed : int
+        The re-plans' seeds are ``seed + 1``, ``seed + 2``, ... in the order they are tried.
+    time_limit : float
+        Swarm-CPRM's budget per attempt [s].
+    clock : {'wall', 'cpu'}
+        What the budget counts: by default this process's CPU time (on a machine shared
+        with other work, wall time is mostly the others').
+    retry : bool
+        After a failed attempt, plan the set's next request (False: the first attempt for a
+        set is final, as before this policy).
+    order : {'tilt', 'arrival'}
+        Which request of a set first: the least tilted belief, or the first to arrive.
+    """
+
+    def __init__(self, scenario: Scenario, seed: int, time_limit: float = 60.0,
+                 clock: str = 'cpu', retry: bool = True, order: str = 'tilt') -> None:
+        if order not in ('tilt', 'arrival'):
+            raise ValueError(f"order must be 'tilt' or 'arrival', got {order!r}")
+        self.retry = bool(retry)
+        self.order = order
+        self.scenario = scenario
+        self.seed = int(seed)
+        self.time_limit = float(time_limit)
+        self.clock = clock
+        #: One entry per attempt: dead, requester, status, planning_s, ...
+        self.attempts: list[dict] = []
+        self._untried: dict[tuple[int, ...], list[ReplanRequest]] = {}
+        self._solved: set[tuple[int, ...]] = set()
+        # The node takes requests in its callbacks and plans them in a worker thread.
+        self._lock = threading.Lock()
+
+    def request(self, request: ReplanRequest) -> None:
+        """Take a request; one for a set that was planned already is ignored."""
+        with self._lock:
+            if request.dead in self._solved:
+                return
+            queue = self._untried.setdefault(request.dead, [])
+            if all(r.requester != request.requester for r in queue) and not any(
+                    a['dead'] == list(request.dead) and a['requester'] == request.requester
+                    for a in self.attempts):
+                queue.append(request)
+
+    def records(self) -> list[dict]:
+        """Return a copy of every attempt's record (one may still be planning)."""
+        with self._lock:
+            return [dict(a) for a in self.attempts]
+
+    def next_request(self) -> ReplanRequest | None:
+        """Return (and take off the queue) the next request to plan, or None.
+
+        The newest set of dead agents first (an older set's plan is for agents of whom some
+        died since); within a set, the least tilted belief first.
+        """
+        with self._lock:
+            return self._next_request()
+
+    def _next_request(self) -> ReplanRequest | None:
+        for dead in sorted(self._untried, key=len, reverse=True):
+            queue = self._untried[dead]
+            if dead in self._solved or not queue:
+                continue
+            if self.order == 'tilt':
+                queue.sort(key=lambda r: (belief_tilt(self.scenario.platform,
+                                                      r.configuration), r.requester))
+            request = queue.pop(0)
+            if not self.retry:
+                queue.clear()
+                self._solved.add(dead)   # tried: no other attempt for this set
+            return request
+        return None
+
+    def attempt(self, request: ReplanRequest) -> tuple[dict, tuple[int, ...], Waypoints | None]:
+        """Plan one request; return its record, the live agents and the plan (None: failed)."""
+        record = {'dead': list(request.dead), 'requester': request.requester,
+                  'status': 'planning'}
+        with self._lock:
+            self.attempts.append(record)
+            seed = self.seed + len(self.attempts)
+        live = tuple(live_agents(self.scenario.n_agents, request.dead))
+        tic, cpu = time.monotonic(), time.process_time()
+        try:
+            c = request.configuration
+            reduced, planner, start = reduce(self.scenario, request.dead, c.agents,
+                                             fit_pose(self.scenario.platform, c))
+            waypoints = replan(planner, reduced, start, seed, self.time_limit, self.clock)
+        except (DegradedError, MoveError, RuntimeError) as err:
+            with self._lock:
+                record.update(status='failed', planning_s=time.monotonic() - tic,
+                              cpu_s=time.process_time() - cpu, error=str(err))
+            return dict(record), live, None
+        with self._lock:
+            self._solved.add(request.dead)
+            self._untried.pop(request.dead, None)
+            record.update(status='published', planning_s=time.monotonic() - tic,
+                          cpu_s=time.process_time() - cpu,
+                          waypoints=len(waypoints.configurations))
+            return dict(record), live, waypoints
+
+    def run(self) -> list[tuple[dict, tuple[int, ...], Waypoints | None]]:
+        """Plan the queued requests until each set has a plan or no request is left."""
+        done = []
+        while (request := self.next_request()) is not None:
+            done.append(self.attempt(request))
+        return done
 
 
 # --- messages ----------------------------------------------------------------------------------

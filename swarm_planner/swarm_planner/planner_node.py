@@ -8,12 +8,14 @@ durability, so an agent that joins late still gets them. ``plan_file`` (the JSON
 ``plan`` executable writes) publishes a plan computed before instead of planning again.
 
 Re-plans (issue 7): when agents died, the others ask on ``/planner/replan_request`` for a
-plan without them, each sending the configuration it believes the swarm is in. The first
-request for a set of dead agents is planned (:mod:`swarm_planner.degraded`: the scenario
-without them, their bodies as obstacles, the load settled on the rest, Swarm-CPRM to the goal
-within ``replan_time_limit`` seconds, in a worker thread so that the node stays responsive)
-and published, latched, on ``/planner/replan`` with the ids of the agents it is for; later
-requests for the same set are answered by that plan.
+plan without them, each sending the configuration it believes the swarm is in. A worker
+thread (so that the node stays responsive) plans the requests of a set of dead agents one at
+a time, the least tilted belief first, until one gives a plan
+(:class:`swarm_planner.degraded.Replanner`: the scenario without them, their bodies as
+obstacles, the load settled on the rest, Swarm-CPRM to the goal within
+``replan_time_limit`` seconds of ``replan_clock`` time, CPU by default: on a loaded machine
+wall time is mostly other work's) and publishes it, latched, on ``/planner/replan`` with the
+ids of the agents it is for; later requests for the same set are answered by that plan.
 ``result_path``: on shutdown, a JSON file listing the re-plans.
 """
 
@@ -37,8 +39,7 @@ from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
 from .cprm import make_planner, Roadmap, RoadmapConfig, start_state, goal_state
-from .degraded import (DegradedError, fit_pose, plan_to_msg, reduce, replan, ReplanRequest,
-                       request_from_msg)
+from .degraded import held_goal, plan_to_msg, Replanner, request_from_msg
 
 
 class PlannerNode(Node):
@@ -51,6 +52,7 @@ class PlannerNode(Node):
         self.declare_parameter('time_limit', 120.0)
         self.declare_parameter('plan_file', '')
         self.declare_parameter('replan_time_limit', 60.0)
+        self.declare_parameter('replan_clock', 'cpu')
         self.declare_parameter('result_path', '')
         path = self.get_parameter('scenario').value
         if not path:
@@ -68,7 +70,14 @@ class PlannerNode(Node):
             raise ValueError(f'parameter replan_time_limit: must be > 0 s, got '
                              f'{self.replan_time_limit}')
         self.result_path = self.get_parameter('result_path').value
-        self.replans: list[dict] = []
+        self.replan_clock = self.get_parameter('replan_clock').value
+        if self.replan_clock not in ('wall', 'cpu'):
+            raise ValueError(f"parameter replan_clock: 'wall' or 'cpu', got "
+                             f'{self.replan_clock!r}')
+        self.replanner = Replanner(self.scenario, self.seed, self.replan_time_limit,
+                                   self.replan_clock)
+        self._lock = threading.Lock()
+        self._worker: threading.Thread | None = None
         self.rejected = 0
         self.pub = self.create_publisher(Float64MultiArray, topics.WAYPOINTS,
                                          topics.LATCHED_QOS)
@@ -95,7 +104,7 @@ class PlannerNode(Node):
         self.pub.publish(convert.waypoints_to_msg(waypoints))
 
     def _on_request(self, msg: Float64MultiArray) -> None:
-        """Plan for the agents left, once per set of dead agents."""
+        """Queue a re-plan request; a worker plans the queue (:class:`Replanner`)."""
         n = self.scenario.n_agents
         try:
             request = request_from_msg(msg, n)
@@ -104,56 +113,55 @@ class PlannerNode(Node):
             self.get_logger().warning(f'rejected a re-plan request ({err})',
                                       throttle_duration_sec=5.0)
             return
-        if any(r['dead'] == list(request.dead) for r in self.replans):
-            return
-        record = {'dead': list(request.dead), 'requester': request.requester,
-                  'status': 'planning'}
-        self.replans.append(record)
-        self.get_logger().info(f'agent {request.requester} asks for a plan without agents '
-                               f'{list(request.dead)}')
-        threading.Thread(target=self._replan, args=(request, record, len(self.replans)),
-                         name='replan', daemon=True).start()
+        with self._lock:
+            self.replanner.request(request)
+            if self._worker is None:
+                self._worker = threading.Thread(target=self._work, name='replan', daemon=True)
+                self._worker.start()
 
-    def _replan(self, request: ReplanRequest, record: dict, count: int) -> None:
-        """Worker thread: plan without the dead agents, publish the plan (or log why not)."""
-        tic = time.monotonic()
-        n = self.scenario.n_agents
-        try:
-            c = request.configuration
-            reduced, planner, start = reduce(self.scenario, request.dead, c.agents,
-                                             fit_pose(self.scenario.platform, c))
-            waypoints = replan(planner, reduced, start, self.seed + count,
-                               self.replan_time_limit)
-        except (DegradedError, RuntimeError) as err:
-            record.update(status='failed', planning_s=time.monotonic() - tic, error=str(err))
-            self.get_logger().error(f'no plan without agents {list(request.dead)}: {err}')
-            return
-        live = [i for i in range(n) if i not in request.dead]
-        record.update(status='published', planning_s=time.monotonic() - tic,
-                      waypoints=len(waypoints.configurations))
-        self.replan_pub.publish(plan_to_msg(live, waypoints))
-        self.get_logger().info(f're-planned for agents {live}: {len(waypoints.configurations)} '
-                               f'way-points in {record["planning_s"]:.1f} s')
+    def _work(self) -> None:
+        """Worker thread: plan the queued requests, publish each plan (or log why not)."""
+        while True:
+            with self._lock:
+                request = self.replanner.next_request()
+                if request is None:
+                    self._worker = None
+                    return
+            self.get_logger().info(f'planning without agents {list(request.dead)} from agent '
+                                   f'{request.requester}\'s belief')
+            record, live, waypoints = self.replanner.attempt(request)
+            if waypoints is None:
+                self.get_logger().error(f'no plan without agents {list(request.dead)} from '
+                                        f'agent {request.requester}\'s belief: '
+                                        f'{record["error"]}')
+                continue
+            self.replan_pub.publish(plan_to_msg(live, waypoints))
+            self.get_logger().info(f're-planned for agents {list(live)}: '
+                                   f'{len(waypoints.configurations)} way-points in '
+                                   f'{record["planning_s"]:.1f} s')
 
     def write_result(self) -> None:
         """Write ``result_path`` (if set): the re-plans."""
         if self.result_path:
-            replans = [dict(r) for r in self.replans]   # a worker may still be planning
+            replans = self.replanner.records()
             Path(self.result_path).write_text(json.dumps(
                 {'replans': replans, 'rejected_requests': self.rejected}, indent=2) + '\n')
 
 
-def plan_waypoints(scenario, seed: int, time_limit: float) -> Waypoints:
+def plan_waypoints(scenario, seed: int, time_limit: float, held: bool = False) -> Waypoints:
     """Run Swarm-CPRM on the scenario; return its way-points, or raise RuntimeError.
 
     The obstacles are inflated by the scenario's ``limits.inflation`` (Sec. VI-A), the margin
-    the agents keep when they follow the plan on their estimates.
+    the agents keep when they follow the plan on their estimates. ``held``: the goal held by
+    the start's carriers where admissible (:func:`swarm_planner.degraded.held_goal`, what a
+    re-plan heads for), else the weight's choice of carriers (the default).
     """
     planner = make_planner(scenario, inflation=scenario.limits.inflation)
     roadmap = Roadmap(planner, scenario.field, 'crawl', config=RoadmapConfig(
         time_limit=time_limit))
-    result = roadmap.plan(start_state(planner, scenario), goal_state(planner, scenario),
-                          np.random.default_rng(seed))
+    start = start_state(planner, scenario)
+    goal = held_goal(planner, scenario, start) if held else goal_state(planner, scenario)
+    result = roadmap.plan(start, goal, np.random.default_rng(seed))
     if not result.solved:
         raise RuntimeError(f'Swarm-CPRM found no plan for {scenario.name}: {result.reason}')
     return Waypoints(tuple(s.configuration() for s in result.waypoints))

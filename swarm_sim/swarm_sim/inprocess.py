@@ -8,6 +8,15 @@ then the turns in the sim's random order (each command with its ``release`` flag
 ``cmd_step`` message carries it). With the same seed it draws the same random numbers
 in the same order as the live system, so it is the reference the live run is compared with
 (and what ``bench/bench_live.py`` times against it).
+
+Deaths (issue 7): ``kills`` ({agent: step}) kill agents as ``run_scenario --fault
+kill:AGENT@STEP`` does, at their turn of that step (the sim's turn deadline), in a
+:class:`swarm_sim.faults.FaultWorld`. Every agent notices a death when the dead agent is
+missing from its bearings, carries on in a :class:`swarm_agent.faults.Takeover` and sends its
+re-plan request; the planner node's policy (:class:`swarm_planner.degraded.Replanner`) plans
+them, and the plan reaches the agents ``replan_delay`` time-steps after the requests (the
+steps that a live sim runs on while the planner plans). With no kills the run is bit for bit
+the one without them.
 """
 
 from __future__ import annotations
@@ -18,8 +27,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_agent.core import AgentCore, DEFAULT_ESTIMATOR
+from swarm_agent.faults import Takeover
 from swarm_msgs_py.types import AgentEstimate, PlanarStep, Scenario, STEP_PERIOD_NS, Waypoints
+from swarm_planner.degraded import DegradedError, Replanner
 
+from .faults import FaultWorld
 from .world import SimWorld
 
 
@@ -28,6 +40,8 @@ class InProcessRun:
     """What an in-process run produced."""
 
     summary: dict
+    #: What each agent did about deaths, and the planner's re-plans (with ``kills``).
+    events: list[dict] = field(default_factory=list)
     #: Per step k, the estimates the agents shared for t_k (N, 2) [m], as the live bag has them.
     estimates: list[np.ndarray] = field(default_factory=list)
     truth: list[np.ndarray] = field(default_factory=list)       #: per step, (N, 2) [m]
@@ -42,34 +56,91 @@ class InProcessRun:
 
 def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                   max_steps: int | None = None,
-                  estimator: str = DEFAULT_ESTIMATOR) -> InProcessRun:
-    """Run the scenario in-process from a plan; return the outcome and the traces."""
+                  estimator: str = DEFAULT_ESTIMATOR,
+                  kills: dict[int, int] | None = None, replan_delay: int = 0,
+                  replanner: Replanner | None = None) -> InProcessRun:
+    """Run the scenario in-process from a plan; return the outcome and the traces.
+
+    Parameters
+    ----------
+    kills : dict, optional
+        {agent: time-step} at whose turn the agent dies.
+    replan_delay : int
+        Time-steps from a death's re-plan requests to the plan's arrival (the agents hold
+        still meanwhile).
+    replanner : Replanner, optional
+        The planner's side of a re-plan (default ``Replanner(scenario, seed)``).
+    """
     started = time.perf_counter()
-    world = SimWorld(scenario, np.random.default_rng(seed))
-    agents = [AgentCore(i, scenario, seed, estimator) for i in range(scenario.n_agents)]
+    kills = dict(kills or {})
+    world = FaultWorld(SimWorld(scenario, np.random.default_rng(seed)))
+    n = scenario.n_agents
+    agents = [AgentCore(i, scenario, seed, estimator) for i in range(n)]
     for core in agents:
         core.set_plan(plan)
+    if kills and replanner is None:
+        replanner = Replanner(scenario, seed)
+    dead: list[set[int]] = [set() for _ in range(n)]
+    takeovers: list[Takeover | None] = [None] * n
+    stranded = [False] * n
+    arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
     limit = max_steps or scenario.limits.max_steps
     out = InProcessRun(summary={})
     shared: dict[int, AgentEstimate] = {
         core.i: core.predict(PlanarStep(core.i, np.zeros(2), 0)) for core in agents}
     while True:
         t = world.k * STEP_PERIOD_NS
-        out.truth.append(world.configuration().agents.copy())
-        out.estimates.append(np.stack([shared[i].position for i in range(scenario.n_agents)]))
-        for core, bearings in zip(agents, world.bearings(t)):
-            core.update(bearings, {j: e for j, e in shared.items() if j != core.i})
-        if world.reached() or world.k >= limit:
+        out.truth.append(world.agents().copy())
+        out.estimates.append(np.stack([shared[i].position for i in range(n)]))
+        for i, bearings in world.bearings(t).items():
+            core = agents[i]
+            gone = set(range(n)) - set(bearings.peer_ids.tolist()) - {i} - dead[i]
+            if gone and not stranded[i]:
+                dead[i] |= gone
+                out.events.append({'event': 'dead', 'agent': i, 'peers': sorted(gone),
+                                   'step': world.k})
+                try:
+                    takeovers[i] = Takeover(core, dead[i], seed, takeovers[i])
+                    replanner.request(takeovers[i].request)
+                except DegradedError:
+                    takeovers[i], stranded[i] = None, True
+            core.update(bearings, {j: e for j, e in shared.items()
+                                   if j != i and j not in dead[i]})
+        if replanner is not None:
+            for record, live, waypoints in replanner.run():
+                out.events.append({'event': 'replan', 'step': world.k, **record})
+                if waypoints is not None:
+                    arriving.append((world.k + replan_delay, live, waypoints))
+        for when, live, waypoints in arriving:
+            if when <= world.k:
+                for take in takeovers:
+                    if take is not None and not take.has_plan():
+                        take.offer(live, waypoints)
+        if world.reached() or world.fallen or world.k >= limit:
             break
         peers_now = dict(shared)
         t_next = (world.k + 1) * STEP_PERIOD_NS
         for i in world.turn_order():
+            if kills.get(i) == world.k:
+                world.kill(i, 'turn_timeout')
+                if world.fallen:
+                    break
+                continue
+            peers = {j: e for j, e in peers_now.items() if j != i}
             tic = time.perf_counter()
-            delta = agents[i].turn({j: e for j, e in peers_now.items() if j != i})
+            if stranded[i]:
+                delta, release = np.zeros(2), False
+            elif takeovers[i] is not None:
+                delta = takeovers[i].turn(peers)
+                release = takeovers[i].core.last_release
+            else:
+                delta, release = agents[i].turn(peers), agents[i].last_release
             out.turn_s.append(time.perf_counter() - tic)
-            odometry = world.apply(i, delta, agents[i].last_release)
+            odometry = world.apply(i, delta, release)
             shared[i] = agents[i].predict(PlanarStep(i, odometry, t_next))
+        if world.fallen:
+            break
         world.end_step()
-    out.summary = world.summary()
+    out.summary = world.summary() if kills else world.world.summary()
     out.wall_s = time.perf_counter() - started
     return out

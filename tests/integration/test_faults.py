@@ -49,9 +49,10 @@ def oct8() -> Path:
 def oct8_plan() -> Path:
     """A Swarm-CPRM plan of the 8-agent scenario (seed 0), as ``plan --json`` writes it.
 
-    Saved with the test data rather than planned per session: the fault tests are about the
-    live system, not about the planner (in-process with seed 3 it reaches the goal in 103
-    steps with 28 hand-overs).
+    ``plan_waypoints(oct8free, seed=0, time_limit=60, held=True)``: to the goal held by the
+    start's carriers (:func:`swarm_planner.degraded.held_goal`), two way-points. Saved with
+    the test data rather than planned per session: the fault tests are about the live
+    system, not about the planner (in-process with seed 3 it reaches the goal in 59 steps).
     """
     return DATA / 'oct8free_plan.json'
 
@@ -99,8 +100,8 @@ def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
         events = {(e['event'], e['peer']) for e in agent['events']}
         assert ('dead', dead) in events and ('replan_requested', None) in events, (i, agent)
         assert agent['dead'] == [dead] and not agent['stranded']
-    replans = report['replan_details']
-    assert [r['dead'] for r in replans] == [[dead]]
+    replans = report['replan_details']   # one attempt per request tried, all for this death
+    assert replans and all(r['dead'] == [dead] for r in replans)
     # The bag: its estimates stop, its body stands still; the others share to the end.
     with BagReader(out / 'bag') as bag:
         trace = read_trace(bag, 8)

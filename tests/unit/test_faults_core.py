@@ -1,5 +1,6 @@
 """Faults without ROS (issue 7): fault specs, seeded drops, the gate, stale estimates, the
-reduced mechanism after a death, its messages, and the sim's truth when agents die."""
+reduced mechanism after a death, its messages, the sim's truth when agents die, the re-plan
+(its goal, which request) and a death in the in-process run."""
 
 from __future__ import annotations
 
@@ -13,10 +14,15 @@ from swarm_agent.faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeov
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Configuration, ContractError, Cylinder,
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
-from swarm_planner.degraded import (DEAD_BODY_HEIGHT, DegradedError, fit_pose, plan_from_msg,
-                                    plan_to_msg, ReplanRequest, request_from_msg,
-                                    request_to_msg, without_agents)
+from swarm_planner.cprm import goal_state, make_planner, start_state
+from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError, fit_pose,
+                                    held_goal, plan_from_msg, plan_to_msg, reduce, Replanner,
+                                    ReplanRequest, request_from_msg, request_to_msg,
+                                    without_agents)
+from swarm_planner.local_planner import sides
+from swarm_planner.planner_node import load_plan_file
 from swarm_sim.faults import FaultPlan, FaultSpecError, FaultWorld, Kill, parse_fault, Silence
+from swarm_sim.inprocess import run_inprocess
 from swarm_sim.world import SimWorld
 
 DATA = Path(__file__).resolve().parent.parent / 'data'
@@ -262,3 +268,79 @@ def test_takeover_holds_still_until_the_plan_for_exactly_the_live_agents(oct8):
     np.testing.assert_array_equal(second.bodies[0], take.bodies[0])
     np.testing.assert_array_equal(second.bodies[1:], take.core.belief.agents)
     assert len(second.scenario.obstacles) == len(oct8.obstacles) + 2
+
+
+# --- the re-plan: its goal, which request, and a death in-process ------------------------------
+
+def deployment(scenario):
+    planner = make_planner(scenario)
+    return planner, start_state(planner, scenario)
+
+
+def test_the_goal_keeps_every_agents_side_and_the_starts_carriers(oct8):
+    planner, start = deployment(oct8)
+    goal = held_goal(planner, oct8, start)
+    np.testing.assert_array_equal(goal.carrying, start.carrying)
+    np.testing.assert_allclose(goal.position, oct8.goal_pose.position, atol=1e-9)
+    # The weight's choice of carriers frees other rods here: its arc ends on a neighbouring
+    # solution ('branch'); the held goal's arc arrives.
+    assert not np.array_equal(goal_state(planner, oct8).carrying, start.carrying)
+    assert planner.arc(start, goal, np.random.default_rng(0)).success
+    # Without agent 2 the default twists alternate by the new index, flipping agents 3-7 to
+    # the other side of their rods: the held goal keeps every agent's side, and is reached.
+    reduced, small, settled = reduce(oct8, [2], start.agents, start.pose())
+    kept = held_goal(small, reduced, settled)
+    np.testing.assert_array_equal(sides(kept), sides(settled))
+    assert not np.array_equal(sides(goal_state(small, reduced)), sides(settled))
+    assert small.arc(settled, kept, np.random.default_rng(0)).success
+
+
+def tilted_request(scenario, requester, degrees):
+    """A request whose belief holds the load tilted by ``degrees`` (agents under it at L)."""
+    planner = make_planner(scenario)
+    pose = LoadPose.from_euler(scenario.start_pose.position, 0.0, np.deg2rad(degrees), 0.0)
+    s = planner.space.initial_state(pose, np.deg2rad(30.0))
+    return ReplanRequest(requester, (3,), s.configuration())   # rod 3 is free in both
+
+
+@pytest.mark.parametrize('order', ['arrival', 'tilt'])
+def test_a_failed_request_is_not_final_the_next_one_is_planned(oct8, order):
+    bad = tilted_request(oct8, 0, 14.0)     # beyond oct8free's 12 deg bound
+    good = tilted_request(oct8, 5, 2.0)
+    assert belief_tilt(oct8.platform, bad.configuration) > np.deg2rad(12.0)
+    replanner = Replanner(oct8, seed=0, time_limit=30.0, order=order)
+    replanner.request(bad)
+    replanner.request(good)
+    replanner.request(good)                 # a repeated request is not planned twice
+    done = replanner.run()
+    statuses = [(record['requester'], record['status']) for record, _, _ in done]
+    if order == 'arrival':
+        assert statuses == [(0, 'failed'), (5, 'published')]
+        assert 'not admissible (tilt)' in done[0][0]['error']
+    else:                                   # the least tilted belief first
+        assert statuses == [(5, 'published')]
+    record, live, waypoints = done[-1]
+    assert live == (0, 1, 2, 4, 5, 6, 7) and waypoints.n_agents == 7
+    # The set has its plan: later requests for it are not planned.
+    replanner.request(tilted_request(oct8, 6, 4.0))
+    assert replanner.run() == [] and len(replanner.records()) == len(done)
+    # As before this policy: the first attempt is final.
+    once = Replanner(oct8, seed=0, time_limit=30.0, retry=False, order='arrival')
+    once.request(bad)
+    once.request(good)
+    assert [r['status'] for r, _, _ in once.run()] == ['failed']
+
+
+def test_a_swarm_that_loses_an_agent_in_process_still_reaches_the_goal(oct8):
+    plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
+    run = run_inprocess(oct8, plan, seed=0, kills={2: 30})
+    s = run.summary
+    assert list(s['agents_lost']) == ['2'] and s['agents_lost']['2']['step'] == 30
+    assert s['reached'], s
+    dead = [e for e in run.events if e['event'] == 'dead']
+    assert sorted(e['agent'] for e in dead) == [0, 1, 3, 4, 5, 6, 7]
+    assert all(e['peers'] == [2] and e['step'] == 31 for e in dead)
+    replans = [e for e in run.events if e['event'] == 'replan']
+    assert [r['status'] for r in replans] == ['published']
+    # Its body stood still from its death on.
+    assert all(np.array_equal(x[2], run.truth[30][2]) for x in run.truth[30:])
