@@ -76,8 +76,8 @@ MOTIONS = {'random-walk': 1.0, 'straight': 0.0}
 STARTS = ('random', 'known')
 KNOWN_START_SIGMA = INITIAL_SIGMA
 #: Settings of the joint filter that --joint-option may change (research; see JointEKF).
-JOINT_OPTIONS = {'fusion_inflation': float, 'follow_steps': int, 'follow_noise': float,
-                 'ray_init': bool, 'ray_length': float}
+JOINT_OPTIONS = {'fusion_inflation': float, 'follow_steps': int, 'follow_fraction': float,
+                 'follow_noise': float, 'ray_init': bool, 'ray_length': float}
 
 
 @dataclass

@@ -175,3 +175,28 @@ def test_joint_filter_rejects_bad_parameters():
         JointEKF(np.array(1), 3, NOISE, np.zeros(2), np.eye(2), 0, ray_length=0.0)
     with pytest.raises(ValueError, match='agent ids'):
         JointEKF(np.array(3), 3, NOISE, np.zeros(2), np.eye(2), 0, FIELD)
+
+
+@pytest.mark.parametrize('beta', [0.0, 0.3, 1.0])
+def test_past_following_a_peer_moves_by_its_odometry_and_a_fraction_of_its_correction(beta):
+    # Agent 1 keeps peer 2 in its filter; no bearings arrive, so only the motion acts.
+    x = np.array([[0.1, 0.1], [0.3, 0.3], [0.7, 0.6]])
+    P = np.tile(1e-4 * np.eye(2), (3, 1, 1))
+    P[0] = 0.0
+    f = JointEKF(np.array(1), 3, NOISE, x[1], 1e-4 * np.eye(2), 0, FIELD, ray_init=False,
+                 follow_steps=2, follow_fraction=beta)
+    z = np.full(3, np.nan)
+    for _ in range(2):                                 # the peer enters at its 2nd estimate
+        f.predict(np.zeros(2))
+        f.update(z, PeerEstimates(x, P))
+    np.testing.assert_allclose(f.X[0, 0], x[2])
+    correction, step = np.array([0.02, -0.01]), np.array([0.01, 0.0])
+    posterior = x.copy()
+    posterior[2] += correction                        # the peer's correction at step 2
+    prior = posterior.copy()
+    prior[2] += step                                  # and its odometry step 3
+    f.predict(np.zeros(2))
+    f.update(z, PeerEstimates(prior, P, posterior, P))
+    np.testing.assert_allclose(f.X[0, 0], x[2] + step + beta * correction, atol=1e-15)
+    with pytest.raises(ValueError, match='follow_fraction'):
+        JointEKF(np.array(1), 3, NOISE, x[1], np.eye(2), 0, FIELD, follow_fraction=1.5)

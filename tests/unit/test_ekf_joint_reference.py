@@ -270,9 +270,11 @@ def run_both(R, N, steps, anchor=0, max_peers=None, drop=0.0, seed=0, **options)
     x0 = rng.uniform(0, 1, (R, N, 2))
     gauge = 0 if anchor is None else anchor
     ids = np.array([i for i in range(N) if i != gauge])
+    # The reference's settings (it predates follow_fraction, and its alpha was 9).
+    new = {'fusion_inflation': 9.0, 'follow_fraction': 0.0} | options
     filters = [cls(np.broadcast_to(ids, (R, ids.size)), N, NOISE, x0[:, ids], np.eye(2) / 12,
-                   gauge, None if anchor is None else FIELD, max_peers=max_peers, **options)
-               for cls in (ReferenceJointEKF, JointEKF)]
+                   gauge, None if anchor is None else FIELD, max_peers=max_peers, **opts)
+               for cls, opts in ((ReferenceJointEKF, options), (JointEKF, new))]
     state = world.reset(rng)
     known = state.positions[:, gauge] if anchor is not None else x0[:, gauge]
     prev = [None, None]

@@ -20,13 +20,16 @@ The protocol of one time-step k, for every agent (the same order in the study an
 
    a. Peers move in X^i by the change of their shared estimates. Until ``follow_steps`` the
       change is taken between successive priors, which includes the peer's own correction
-      (X^i follows what the peers learn: fast convergence from a random start); afterwards it
-      is taken from the peer's posterior of k-1 to its prior of k, which is exactly its
-      odometry step (X^i then moves the peer as the peer moved, and is fed by nothing but its
-      own bearings: no rumour, no drift). The process noise of a peer is isotropic,
-      ``sigma_v^2`` plus half the trace of ``B_ref + Sigma - B_now`` (the covariance of the
-      change that is not motion: zero once the reference is the posterior), plus
-      ``follow_noise`` while following.
+      (X^i follows what the peers learn: fast convergence from a random start); afterwards
+      the reference is the blend ``(1 - beta) x~_j(k-1|k-1) + beta x~_j(k-1|k-2)`` of the
+      peer's posterior and prior of k-1, with ``beta = follow_fraction``: the peer moves by
+      exactly its odometry step plus the fraction beta of its last correction (beta = 0: X^i
+      moves the peer as the peer moved and is fed by nothing but its own bearings; beta = 1:
+      it follows all along, and the swarm's scale drifts, a loop through the peers' reports).
+      The process noise of a peer is isotropic, ``sigma_v^2`` plus half the trace of
+      ``B_ref + Sigma - B_now`` (the covariance of the change that is not motion: beta times
+      the peer's last covariance reduction once past following), plus ``follow_noise`` while
+      following.
    b. The anchor (an agent whose position is known and shared with zero covariance) is a
       landmark at its shared position: one more bearing, against a known point.
    c. The N-1 own bearings update X^i (innovations wrapped to (-pi, pi]).
@@ -179,6 +182,9 @@ class JointEKF:
         alpha >= 1: the peers' covariances are multiplied by it in the reported fusion.
     follow_steps : int
         Steps during which peers move in X^i with their full estimate change (see the module).
+    follow_fraction : float
+        beta in [0, 1]: after ``follow_steps`` peers move by their odometry plus this fraction of
+        their last correction (see the module).
     follow_noise : float
         Extra process noise variance [m^2] per coordinate of a followed peer.
     ray_init : bool
@@ -188,8 +194,9 @@ class JointEKF:
     def __init__(self, agent_ids: ArrayLike, n_agents: int, noise: NoiseSpec, x0: ArrayLike,
                  P0: ArrayLike, anchor: int | None = None, field: ArrayLike | None = None,
                  ray_length: float = 1.0, max_peers: int | None = None,
-                 fusion_inflation: float = 9.0,
-                 follow_steps: int = 150, follow_noise: float = 9e-6,
+                 fusion_inflation: float = 6.0,
+                 follow_steps: int = 150, follow_fraction: float = 0.3,
+                 follow_noise: float = 9e-6,
                  ray_init: bool = True) -> None:
         ids = np.asarray(agent_ids, dtype=int)
         self.batch_shape = ids.shape
@@ -211,6 +218,9 @@ class JointEKF:
         self.alpha = float(fusion_inflation)
         self.follow_steps = int(follow_steps)
         self.follow_noise = float(follow_noise)
+        if not 0.0 <= follow_fraction <= 1.0:
+            raise ValueError(f'follow_fraction must lie in [0, 1], got {follow_fraction!r}')
+        self.follow_fraction = float(follow_fraction)
         self.ray_init = bool(ray_init) and anchor is not None
         self.ids = ids.reshape(-1)
         M = self.ids.size
@@ -319,6 +329,14 @@ class JointEKF:
             pP = self._gather(np.asarray(peers.previous_covariance,
                                          dtype=float).reshape(M, N, 2, 2))
             have = _finite(px, pP)
+            beta = self.follow_fraction
+            if beta > 0.0:
+                # Where the last prior is unknown the reference stays the posterior.
+                known_prior = _finite(ref_x, ref_P)
+                px = np.where(known_prior[..., None], (1.0 - beta) * px
+                              + beta * np.nan_to_num(ref_x), px)
+                pP = np.where(known_prior[..., None, None], (1.0 - beta) * pP
+                              + beta * np.nan_to_num(ref_P), pP)
             ref_x = np.where(have[..., None], px, ref_x)
             ref_P = np.where(have[..., None, None], pP, ref_P)
         moving = valid & self._known & _finite(ref_x, ref_P)
