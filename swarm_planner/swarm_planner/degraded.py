@@ -126,27 +126,36 @@ def fit_pose(platform: PlatformSpec, configuration: Configuration) -> LoadPose:
 
 
 def settle(planner: LocalPlanner, reduced: Scenario) -> CState:
-    """Return the reduced swarm's configuration after the release: the six shortest rods carry.
+    """Return the reduced swarm's configuration after the release: six rods at L carry.
 
     The load pose is re-solved from the scenario's start pose with the agents where they
-    stand (:meth:`swarm_planner.cspace.CSpace.state`): the load sinks onto the free rod
-    closest to L when a carrier let go.
+    stand (:meth:`swarm_planner.cspace.CSpace.state`): the rods at L still carry, and when a
+    carrier let go the load sinks onto the free rod that goes taut first. That is the
+    shortest free rod, unless the pose on it leaves another rod shorter than L (that one
+    went taut first: the rods' lengths alone do not order them, the load tilts as it sinks);
+    so the free rods are tried from the shortest, and the first that holds the load with
+    every other rod in [L, L + dL] takes over. (Only the shortest was tried before: in fig4,
+    kill 2@40, the beliefs of five of the seven agents left could not settle, "rod 0 is
+    shorter than L", and those agents held still for good.)
 
     Raises
     ------
     DegradedError
-        No load pose near the current one holds six rods at L with the others in
-        (L, L + dL] (the load falls).
+        No free rod holds the load with the others in range (the load falls).
     """
     sp = planner.space
     agents, pose = reduced.start_agents, reduced.start_pose
     nodes = pose.position + sp.b @ pose.rotation.T
     ell = np.linalg.norm(nodes - np.column_stack([agents, np.zeros(sp.n)]), axis=1)
-    carrying = np.sort(np.argsort(ell)[:CARRYING_AGENTS])
-    try:
-        return sp.state(agents, pose, carrying)
-    except MoveError as err:
-        raise DegradedError(f'the load cannot settle on the agents left ({err})') from None
+    order = np.argsort(ell, kind='stable')
+    held, candidates = order[:CARRYING_AGENTS - 1], order[CARRYING_AGENTS - 1:]
+    first = None
+    for k in candidates:
+        try:
+            return sp.state(agents, pose, np.sort(np.append(held, k)))
+        except MoveError as err:
+            first = first or err
+    raise DegradedError(f'the load cannot settle on the agents left ({first})')
 
 
 def reduce(scenario: Scenario, dead: Iterable[int], agents: ArrayLike, pose: LoadPose

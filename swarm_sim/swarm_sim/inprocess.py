@@ -102,8 +102,10 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 try:
                     takeovers[i] = Takeover(core, dead[i], seed, takeovers[i])
                     replanner.request(takeovers[i].request)
-                except DegradedError:
+                except DegradedError as err:
                     takeovers[i], stranded[i] = None, True
+                    out.events.append({'event': 'stranded', 'agent': i, 'step': world.k,
+                                       'error': str(err)})
             core.update(bearings, {j: e for j, e in shared.items()
                                    if j != i and j not in dead[i]})
         if replanner is not None:

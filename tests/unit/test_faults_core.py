@@ -21,6 +21,7 @@ from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError
                                     without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
+from swarm_sim import scenarios
 from swarm_sim.faults import FaultPlan, FaultSpecError, FaultWorld, Kill, parse_fault, Silence
 from swarm_sim.inprocess import run_inprocess
 from swarm_sim.world import SimWorld
@@ -344,3 +345,24 @@ def test_a_swarm_that_loses_an_agent_in_process_still_reaches_the_goal(oct8):
     assert [r['status'] for r in replans] == ['published']
     # Its body stood still from its death on.
     assert all(np.array_equal(x[2], run.truth[30][2]) for x in run.truth[30:])
+
+
+class Unanswered(Replanner):
+    """A planner that takes the requests and never plans (the test is about the agents)."""
+
+    def run(self):
+        return []
+
+
+def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
+    # fig4, agent 2 dies carrying at step 40: in the beliefs of five of the seven agents
+    # left, the load sank onto the shortest free rod with rod 0 shorter than L; those five
+    # could not carry on ('stranded') and held still for good.
+    fig4 = scenarios.load('fig4')
+    plan = load_plan_file(DATA / 'fig4_plan.json', 8)
+    run = run_inprocess(fig4, plan, seed=0, max_steps=42, kills={2: 40},
+                        replanner=Unanswered(fig4, 0))
+    assert run.summary['agents_lost']['2']['carried'] and run.summary['takeovers'] == 1
+    dead = sorted(e['agent'] for e in run.events if e['event'] == 'dead')
+    assert dead == [0, 1, 3, 4, 5, 6, 7]
+    assert [e for e in run.events if e['event'] == 'stranded'] == []
