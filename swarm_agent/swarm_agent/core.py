@@ -13,7 +13,8 @@ same code. Agent i
   toward it (:meth:`swarm_planner.local_planner.LocalPlanner.agent_step`: along zeta_i,
   leashed to the straight line from the previous way-point as the planner planned it,
   crawling on what blocks it, releasing or taking the load when eta > 6), keeping the
-  inflated margin of Sec. VI-A from the obstacles. When the step lets go of its rod
+  inflated margin of Sec. VI-A from the obstacles and the walls and a clearance from the
+  other agents (:data:`AGENT_CLEARANCE`). When the step lets go of its rod
   (mode ``'release'``), its command says so (:attr:`last_release`, the command's
   :attr:`~swarm_msgs_py.types.PlanarStep.release`) and the sim lets the load settle on the
   other rods before the move, as the belief did; a belief tilted beyond the bound by the
@@ -58,6 +59,14 @@ ARRIVAL_STEPS = 2.0
 #: (the estimates' errors can put it there, and every step would then be refused), an agent
 #: takes the steps that do not tilt it further (``LocalPlanner.agent_step(recover=True)``).
 RECOVER_AFTER = 3
+#: The gap an agent keeps from the other agents on its belief, as a fraction of the planner's
+#: ``limits.inflation`` (which the plan keeps between agents,
+#: :attr:`swarm_planner.collision.RobotGeometry.clearance`): the whole of it, not the half
+#: kept from the obstacles (``limits.agent_inflation``), because both agents of a pair step
+#: on estimates (two neighbours' relative position is 22-26 mm off at p99 in fig4). fig4,
+#: in-process, seeds 0-4: with half, 3 of 5 runs had steps that the sim blocked as agent
+#: against agent, and 3 of 5 arrived; with the whole, none and 5 of 5 (docs/RESULTS.md).
+AGENT_CLEARANCE = 1.0
 #: A carrier whose support force (per unit of the load's weight) is below minus this is in
 #: tension (the sim's ``LoadSim.tension_tol``).
 TENSION_TOL = 1e-9
@@ -86,8 +95,10 @@ class AgentCore:
         self.n = scenario.n_agents
         self.scenario = scenario
         # The obstacles inflated by the agents' share of the margin of Sec. VI-A: the agent
-        # steps on estimates along a plan that kept the whole margin.
-        self.planner = make_planner(scenario, inflation=scenario.limits.agent_inflation)
+        # steps on estimates along a plan that kept the whole margin. From the other agents
+        # it keeps the whole margin (AGENT_CLEARANCE).
+        self.planner = make_planner(scenario, inflation=scenario.limits.agent_inflation,
+                                    clearance=AGENT_CLEARANCE * scenario.limits.inflation)
         self.space = self.planner.space
         self.belief: CState = start_state(self.planner, scenario)
         sigma = 0.0 if scenario.anchor_agent == agent_id else INITIAL_SIGMA
