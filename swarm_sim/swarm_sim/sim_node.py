@@ -71,6 +71,21 @@ WORLD_MARKERS = '/world/obstacles'
 SCENE_MARKERS = '/viz/scene'
 
 
+def latency_percentiles(lat_ms: np.ndarray, first: np.ndarray) -> dict:
+    """Return p50 and p99 of the turn latencies [ms], over all turns and split by position.
+
+    The first turn of a time-step waits for the step's exchange of estimates (the last
+    mover's odometry, its prediction shared, every agent's update, Sec. III-B) before the
+    agent can decide; the later turns of the step find the update done. ``first`` marks the
+    first turns.
+    """
+    def pct(x: np.ndarray, q: float) -> float | None:
+        return float(np.percentile(x, q)) if x.size else None
+    return {'p50': pct(lat_ms, 50), 'p99': pct(lat_ms, 99),
+            'first_of_step': {'p50': pct(lat_ms[first], 50), 'p99': pct(lat_ms[first], 99)},
+            'later_in_step': {'p50': pct(lat_ms[~first], 50), 'p99': pct(lat_ms[~first], 99)}}
+
+
 class SimNode(Node):
     """Ground truth, clock and turn-taking of one live run."""
 
@@ -132,6 +147,7 @@ class SimNode(Node):
         self.turn_sent_ns = 0
         self.turn_sent_wall = 0.0
         self.turn_latency_ns: list[int] = []
+        self.turn_first: list[bool] = []    # whether that turn was the first of its step
         self.answered: set[int] = set()     # agents that answered a turn at least once
         self.rejected = 0
         self.started_wall = 0.0
@@ -258,6 +274,7 @@ class SimNode(Node):
         if step is not None and step.stamp_ns != self.world.k * STEP_PERIOD_NS:
             return   # a stale command of an earlier step
         self.turn_latency_ns.append(time.perf_counter_ns() - self.turn_sent_ns)
+        self.turn_first.append(self.position == 0)
         self.answered.add(i)
         odometry = (self.world.apply(i, None) if step is None
                     else self.world.apply(i, step.delta, step.release))
@@ -293,8 +310,7 @@ class SimNode(Node):
             'max_steps': self.max_steps,
             'sim_wall_s': time.monotonic() - self.started_wall,
             'turns': len(lat),
-            'turn_latency_ms': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
-                                'p99': float(np.percentile(lat, 99)) if lat.size else None},
+            'turn_latency_ms': latency_percentiles(lat, np.array(self.turn_first, dtype=bool)),
             'rejected_commands': self.rejected,
             'bearings_dropped': self.dropper.dropped,
         }
