@@ -1,6 +1,7 @@
 """Time the Fig. 2 localization study: the default study and a large swarm.
 
-Usage: ``.venv/bin/python bench/bench_localization.py [--seed 0] [--json PATH] [--quick]``.
+Usage: ``.venv/bin/python bench/bench_localization.py [--seed 0] [--json PATH] [--quick]
+[--studies default,large]``.
 
 - ``default``: the default study (N = 10, 50 runs x 1500 steps, anchor, every estimator),
   its wall time and each estimator's own share of it (``filter_wall_s``).
@@ -8,7 +9,8 @@ Usage: ``.venv/bin/python bench/bench_localization.py [--seed 0] [--json PATH] [
   issue's baselines: ``paper`` (Sec. III, literal Eq. 4), the centralized EKF (198 states,
   9900 bearings a step) and dead reckoning.
 
-The machine's load average is recorded beside each study (on a shared machine other jobs
+OpenBLAS runs one thread unless ``OPENBLAS_NUM_THREADS`` says otherwise (recorded in the
+JSON). The machine's load average is recorded beside each study (on a shared machine other jobs
 inflate the wall times). Speeds are reported as time-steps per second of wall time (the whole
 swarm of every run advanced by one step) and as agent-steps per second of an estimator's own
 time (one agent's filter advanced by one step, summed over agents and runs).
@@ -24,7 +26,12 @@ import sys
 import time
 from pathlib import Path
 
-from swarm_sim.localization_study import StudyConfig, run_study
+# One BLAS thread unless told otherwise (before numpy loads): the filters' matrices are small,
+# and on the shared 2-core machine OpenBLAS's threads spin against the other jobs (an earlier
+# large run took 1126 s wall and 607 s CPU with them, 375 s and 148 s with one).
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+from swarm_sim.localization_study import StudyConfig, run_study  # noqa: E402
 
 
 def one(cfg: StudyConfig, label: str) -> dict:
@@ -60,17 +67,25 @@ def main() -> int:
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--json', type=Path, default=Path('runs/bench_localization.json'))
     p.add_argument('--quick', action='store_true', help='a tenth of the steps (a smoke run)')
+    p.add_argument('--studies', default='default,large',
+                   help='which studies, comma-separated (default: default,large)')
     args = p.parse_args()
+    studies = set(args.studies.split(','))
+    if not studies or not studies <= {'default', 'large'}:
+        p.error(f'--studies: default and/or large, got {args.studies!r}')
     scale = 10 if args.quick else 1
     machine = {'python': sys.version.split()[0], 'cpus': os.cpu_count(),
                'platform': host.platform(),
                'openblas_threads': os.environ.get('OPENBLAS_NUM_THREADS', 'default')}
-    default = one(StudyConfig(steps=1500 // scale, seed=args.seed), 'default')
-    large = one(StudyConfig(agents=100, runs=10, steps=1500 // scale, seed=args.seed,
-                            baselines=('paper', 'centralized', 'dead_reckoning')), 'large')
+    out = {'machine': machine, 'seed': args.seed}
+    if 'default' in studies:
+        out['default'] = one(StudyConfig(steps=1500 // scale, seed=args.seed), 'default')
+    if 'large' in studies:
+        out['large'] = one(StudyConfig(agents=100, runs=10, steps=1500 // scale, seed=args.seed,
+                                       baselines=('paper', 'centralized', 'dead_reckoning')),
+                           'large')
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({'machine': machine, 'seed': args.seed, 'default': default,
-                                     'large': large}, indent=2) + '\n', encoding='utf-8')
+    args.json.write_text(json.dumps(out, indent=2) + '\n', encoding='utf-8')
     print(f'wrote {args.json}')
     return 0
 
