@@ -217,8 +217,6 @@ def test_fig4_run_reaches_the_goal_with_switches(domain_id, tmp_path):
     assert report['reached'] is True and report['final_load_error'] <= 0.02
     assert report['switches'] >= 1
     assert set(carriers_per_step(tmp_path / 'fig4', scenarios.load('fig4'))) == {6}
-    collisions = report['blocked_steps'].get('collision', 0)
-    if collisions:
-        # Measured (seed 0, live = in-process): 15 steps blocked, agent-agent (mostly 4-5):
-        # the agents keep 2 r apart by their estimates (error ~9 mm), with no margin for it.
-        pytest.xfail(f'{collisions} steps blocked by collisions (known: agent-agent)')
+    # The plan keeps the agents limits.inflation apart and the agents keep it on their
+    # estimates: no step runs into anything (seed 0, live = in-process: none blocked).
+    assert report['blocked_steps'].get('collision', 0) == 0, report['blocked_steps']
