@@ -209,6 +209,50 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     return goal_state(planner, scenario)
 
 
+#: The margins a re-plan tries, as fractions of ``limits.inflation``, widest first.
+MARGIN_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
+
+
+def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
+                   ) -> tuple[LocalPlanner, dict[str, float]]:
+    """Return the re-plan's local planner: the widest margins that its start lies outside.
+
+    The first plan keeps the obstacles inflated by ``limits.inflation`` (Sec. VI-A), and the
+    agents step keeping ``limits.agent_inflation`` from every obstacle, the dead bodies too
+    (:class:`swarm_agent.faults.Takeover`); a re-plan on the bare obstacles passes nearer
+    than that, and the agents stall where it does (fig4, kill 2@40: agents 3 and 4 waited
+    for good 3-22 mm from agent 2's body). But the swarm may stand inside the margin when
+    the plan is made (the dead agent's neighbours beside its body, say), and a start inside
+    it is not admissible. So the margins are chosen per kind: the scenario's obstacles
+    inflated by the largest of :data:`MARGIN_FRACTIONS` of ``limits.inflation`` that the
+    start allows, then the dead bodies likewise (at most the obstacles' margin). One
+    inflation is applied to every obstacle of the collision world, so a body's margin m is
+    made by its cylinder: radius r + m - inflation (and its height likewise).
+
+    Returns
+    -------
+    planner : LocalPlanner
+    margins : dict
+        ``{'obstacles': [m], 'bodies': [m]}``.
+    """
+    static = len(scenario.obstacles)
+    bodies = reduced.obstacles[static:]
+    full = scenario.limits.inflation
+    margins = [f * full for f in MARGIN_FRACTIONS]
+    planner = None
+    for outer in margins:
+        for body in [m for m in margins if m <= outer]:
+            shrink = outer - body
+            if any(b.radius - shrink <= 0.0 or b.height - shrink <= 0.0 for b in bodies):
+                continue
+            world = replace(reduced, obstacles=reduced.obstacles[:static] + tuple(
+                Cylinder(b.center, b.radius - shrink, b.height - shrink) for b in bodies))
+            planner = make_planner(world, inflation=outer)
+            if planner.violation(start) != 'collision':
+                return planner, {'obstacles': outer, 'bodies': body}
+    return planner, {'obstacles': 0.0, 'bodies': 0.0}
+
+
 def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
            time_limit: float, clock: str = 'wall') -> Waypoints:
     """Run Swarm-CPRM for the reduced swarm from ``start`` to the scenario's goal.
@@ -331,8 +375,10 @@ class Replanner:
         tic, cpu = time.monotonic(), time.process_time()
         try:
             c = request.configuration
-            reduced, planner, start = reduce(self.scenario, request.dead, c.agents,
-                                             fit_pose(self.scenario.platform, c))
+            reduced, _, start = reduce(self.scenario, request.dead, c.agents,
+                                       fit_pose(self.scenario.platform, c))
+            planner, margins = replan_planner(self.scenario, reduced, start)
+            record['margins'] = margins
             waypoints = replan(planner, reduced, start, seed, self.time_limit, self.clock)
         except (DegradedError, MoveError, RuntimeError) as err:
             with self._lock:

@@ -4,6 +4,7 @@ reduced mechanism after a death, its messages, the sim's truth when agents die, 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +13,12 @@ import pytest
 from swarm_agent.core import AgentCore
 from swarm_agent.faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeover
 from swarm_msgs_py.scenario import load_scenario
-from swarm_msgs_py.types import (AgentEstimate, Configuration, ContractError, Cylinder,
+from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractError, Cylinder,
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
 from swarm_planner.cprm import goal_state, make_planner, start_state
 from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError, fit_pose,
-                                    held_goal, plan_from_msg, plan_to_msg, reduce, Replanner,
-                                    ReplanRequest, request_from_msg, request_to_msg,
+                                    held_goal, plan_from_msg, plan_to_msg, reduce, replan_planner,
+                                    Replanner, ReplanRequest, request_from_msg, request_to_msg,
                                     without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
@@ -366,3 +367,25 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
     dead = sorted(e['agent'] for e in run.events if e['event'] == 'dead')
     assert dead == [0, 1, 3, 4, 5, 6, 7]
     assert [e for e in run.events if e['event'] == 'stranded'] == []
+
+
+def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
+    planner, start = deployment(oct8)
+    x = start.agents.copy()
+    away = (x[2] - x[3]) / np.linalg.norm(x[2] - x[3])
+    x[2] = x[3] + (2 * oct8.agent_radius + 0.015) * away   # agent 2 died 15 mm from agent 3
+    box = Box(np.array([1.8, 1.8]), np.array([0.1, 0.1, 0.1]))
+    scenario = replace(oct8, obstacles=(box,))
+    reduced, _, settled = reduce(scenario, [2], x, start.pose())
+    assert make_planner(reduced, inflation=0.03).violation(settled) == 'collision'
+    small, margins = replan_planner(scenario, reduced, settled)
+    assert margins == {'obstacles': 0.03, 'bodies': 0.015}
+    assert small.violation(settled) == ''
+    # The box keeps its 3 cm; the body 15 mm (its cylinder shrunk by the difference).
+    assert small.world.geometry.inflation == 0.03
+    assert small.world.obstacles[-1].radius == pytest.approx(oct8.agent_radius - 0.015)
+    # Agent 3 (index 2 now) may not come nearer the body; on the bare obstacles, as the
+    # re-plan was made before, it may.
+    closer = small.space.move_agent(settled, 2, 0.01 * away).state
+    assert make_planner(reduced).violation(closer) == ''
+    assert small.violation(closer) == 'collision'
