@@ -8,6 +8,8 @@
         --drop 0.2 --png OUT.png --json OUT.json
     .venv/bin/python bench/bench_faults.py repeat --scenario short6 --plan PLAN.json \
         --seed 3 --repeats 5 --json OUT.json
+    .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
+        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -22,6 +24,10 @@ take turns run by run; each run records the machine's load average when it ended
   share, which it records) and everybody's mean estimation error, both runs.
 - ``drop``: the same seed lossless and with the losses; the estimation error of both.
 - ``repeat``: the same seed several times: the outcome's spread (reached, steps, final error).
+- ``inprocess``: ``kill`` without ROS (:func:`swarm_sim.inprocess.run_inprocess`, no kill:
+  the fault-free run): the same cores and the same re-plan policy, no wall-clock deadline
+  (a death is noticed at the next step, a re-plan arrives at once), one process; its
+  outcome is bit for bit reproducible.
 
 A machine loaded by other work slows every run (the deadlines are wall clock: a loaded
 machine may turn a slow message into a lost one); the figures in docs/RESULTS.md say where
@@ -243,11 +249,39 @@ def repeat(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                               for r in runs}) == 1}
 
 
+def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """Run each seed in-process, with the kills if any."""
+    from swarm_planner.planner_node import load_plan_file
+    from swarm_sim.inprocess import run_inprocess
+    scenario = scenarios.load(args.scenario_path)
+    plan = load_plan_file(args.plan, scenario.n_agents)
+    kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
+    runs = []
+    for seed in seeds_from(args.seeds):
+        run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills)
+        s = run.summary
+        runs.append({'seed': seed, 'reached': s['reached'], 'reason': s['reason'],
+                     'steps': s['steps'], 'final_load_error': s['final_load_error'],
+                     'blocked_steps': s['blocked_steps'], 'takeovers': s.get('takeovers'),
+                     'load_fell': s.get('load_fell'),
+                     'replans': [{k: e.get(k) for k in ('dead', 'requester', 'status', 'cpu_s',
+                                                        'waypoints', 'margins', 'error')
+                                  if k in e} for e in run.events if e['event'] == 'replan'],
+                     'stranded': [e for e in run.events if e['event'] == 'stranded'],
+                     'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
+                     'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
+        print(json.dumps(runs[-1], default=int), flush=True)
+    reached = [r for r in runs if r['reached']]
+    return {'kills': args.kill or [], 'runs': runs, 'reached': len(reached), 'of': len(runs),
+            'steps_when_reached': [r['steps'] for r in reached],
+            'load_fell': sum(r['reason'] == 'load_fell' for r in runs)}
+
+
 def main() -> None:
     """Run one experiment and print (and optionally write) its figures."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     sub = parser.add_subparsers(dest='what', required=True)
-    for name in ('kill', 'silence', 'drop', 'repeat'):
+    for name in ('kill', 'silence', 'drop', 'repeat', 'inprocess'):
         p = sub.add_parser(name)
         p.add_argument('--scenario', required=True)
         p.add_argument('--plan', type=Path, required=True)
@@ -257,9 +291,12 @@ def main() -> None:
                        help='hold this lock file (flock) during each run')
         p.add_argument('--extra', nargs=argparse.REMAINDER, default=[],
                        help='further run_scenario options (last)')
-        if name == 'kill':
+        if name in ('kill', 'inprocess'):
             p.add_argument('--seeds', default='0-9')
-            p.add_argument('--kill', action='append', required=True, help='AGENT@STEP')
+            p.add_argument('--kill', action='append', required=name == 'kill',
+                           help='AGENT@STEP')
+        if name == 'inprocess':
+            p.add_argument('--max-steps', type=int, default=None)
         else:
             p.add_argument('--seed', type=int, default=0)
         if name == 'silence':
@@ -274,9 +311,9 @@ def main() -> None:
     args.scenario_path = scenarios.scenario_path(args.scenario).resolve()
     work = Path(tempfile.mkdtemp(prefix=f'bench_faults-{args.what}-'))
     result = {'experiment': args.what, 'scenario': str(args.scenario), 'work': str(work),
-              **{'kill': kill, 'silence': silence, 'drop': drop, 'repeat': repeat}[args.what](
-                  args, work)}
-    text = json.dumps(result, indent=2)
+              **{'kill': kill, 'silence': silence, 'drop': drop, 'repeat': repeat,
+                 'inprocess': inprocess}[args.what](args, work)}
+    text = json.dumps(result, indent=2, default=int)
     print(text)
     if args.json:
         args.json.write_text(text + '\n')

@@ -93,6 +93,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         out.truth.append(world.agents().copy())
         out.estimates.append(np.stack([shared[i].position for i in range(n)]))
         for i, bearings in world.bearings(t).items():
+            i = int(i)
             core = agents[i]
             gone = set(range(n)) - set(bearings.peer_ids.tolist()) - {i} - dead[i]
             if gone and not stranded[i]:
