@@ -237,6 +237,7 @@ class JointEKF:
         # that every element's own rows and columns are the same slice.
         self.members = np.concatenate([np.sort(cyc[:, :k], axis=1), self.ids[:, None]], axis=1)
         S = self.members.shape[1]
+        self._flat = self._m[:, None] * N + self.members                 # into (M * N, ...)
         self.own = np.full(M, S - 1)                                     # (M,) own slot
         # The bearing rows of the update: the peers' slots, then the anchor (index S of the
         # positions it is measured against).
@@ -274,7 +275,7 @@ class JointEKF:
 
     def _gather(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         """Pick the member agents' entries (M, S, ...) out of per-agent data (M, N, ...)."""
-        return a[self._m[:, None], self.members]
+        return a.reshape((-1,) + a.shape[2:])[self._flat]
 
     def _out(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         return a.reshape(self.batch_shape + a.shape[1:]).copy()
@@ -346,8 +347,9 @@ class JointEKF:
         blind = self._known & ~self._is_own & ~moving
         # Isotropic process noise per peer: sigma_v^2 plus the part of the estimate's change
         # that its covariance says was a correction (zero once the reference is the posterior).
-        change = np.nan_to_num(ref_P) + sv2 * np.eye(2) - By
-        q = np.where(moving, np.maximum(0.5 * (change[..., 0, 0] + change[..., 1, 1]), 0.0)
+        ref_P = np.nan_to_num(ref_P)
+        change = 0.5 * (ref_P[..., 0, 0] + ref_P[..., 1, 1] - By[..., 0, 0] - By[..., 1, 1]) + sv2
+        q = np.where(moving, np.maximum(change, 0.0)
                      + sv2 + (self.follow_noise if following else 0.0), 0.0)
         q = q + blind * 0.5 * (0.01 + 3.0 * self.noise.sigma_v) ** 2
         diag = np.arange(2 * S)
