@@ -304,7 +304,8 @@ class Replanner:
         After a failed attempt, plan the set's next request (False: the first attempt for a
         set is final, as before this policy).
     order : {'tilt', 'arrival'}
-        Which request of a set first: the least tilted belief, or the first to arrive.
+        Which request of a set first: the least tilted start (the belief with the load
+        settled on the agents left), or the first to arrive.
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = 60.0,
@@ -321,6 +322,7 @@ class Replanner:
         self.attempts: list[dict] = []
         self._untried: dict[tuple[int, ...], list[ReplanRequest]] = {}
         self._solved: set[tuple[int, ...]] = set()
+        self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
         # The node takes requests in its callbacks and plans them in a worker thread.
         self._lock = threading.Lock()
 
@@ -344,10 +346,28 @@ class Replanner:
         """Return (and take off the queue) the next request to plan, or None.
 
         The newest set of dead agents first (an older set's plan is for agents of whom some
-        died since); within a set, the least tilted belief first.
+        died since); within a set, the least tilted start first.
         """
         with self._lock:
             return self._next_request()
+
+    def _start_tilt(self, request: ReplanRequest) -> float:
+        """Return the tilt [rad] of the start a request gives: its belief, settled.
+
+        After a carrier's death the load sinks onto a free rod and tilts: the belief's tilt
+        before that does not rank the starts (fig4, kill 2@40: 1.9-3.9 deg before, 2.3-7.0
+        after, only one of seven within the 4 deg bound). Infinite if it cannot settle.
+        """
+        key = (request.dead, request.requester)
+        if key not in self._tilts:
+            c = request.configuration
+            try:
+                start = reduce(self.scenario, request.dead, c.agents,
+                               fit_pose(self.scenario.platform, c))[2]
+                self._tilts[key] = float(np.arccos(np.clip(start.rotation[2, 2], -1.0, 1.0)))
+            except (DegradedError, MoveError):
+                self._tilts[key] = float('inf')
+        return self._tilts[key]
 
     def _next_request(self) -> ReplanRequest | None:
         for dead in sorted(self._untried, key=len, reverse=True):
@@ -355,8 +375,7 @@ class Replanner:
             if dead in self._solved or not queue:
                 continue
             if self.order == 'tilt':
-                queue.sort(key=lambda r: (belief_tilt(self.scenario.platform,
-                                                      r.configuration), r.requester))
+                queue.sort(key=lambda r: (self._start_tilt(r), r.requester))
             request = queue.pop(0)
             if not self.retry:
                 queue.clear()

@@ -10,7 +10,7 @@ durability, so an agent that joins late still gets them. ``plan_file`` (the JSON
 Re-plans (issue 7): when agents died, the others ask on ``/planner/replan_request`` for a
 plan without them, each sending the configuration it believes the swarm is in. A worker
 thread (so that the node stays responsive) plans the requests of a set of dead agents one at
-a time, the least tilted belief first, until one gives a plan
+a time, the least tilted start first, until one gives a plan
 (:class:`swarm_planner.degraded.Replanner`: the scenario without them, their bodies as
 obstacles, the load settled on the rest, Swarm-CPRM to the goal within
 ``replan_time_limit`` seconds of ``replan_clock`` time, CPU by default: on a loaded machine

@@ -361,12 +361,20 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
     # could not carry on ('stranded') and held still for good.
     fig4 = scenarios.load('fig4')
     plan = load_plan_file(DATA / 'fig4_plan.json', 8)
-    run = run_inprocess(fig4, plan, seed=0, max_steps=42, kills={2: 40},
-                        replanner=Unanswered(fig4, 0))
+    replanner = Unanswered(fig4, 0)
+    run = run_inprocess(fig4, plan, seed=0, max_steps=42, kills={2: 40}, replanner=replanner)
     assert run.summary['agents_lost']['2']['carried'] and run.summary['takeovers'] == 1
     dead = sorted(e['agent'] for e in run.events if e['event'] == 'dead')
     assert dead == [0, 1, 3, 4, 5, 6, 7]
     assert [e for e in run.events if e['event'] == 'stranded'] == []
+    # The load sank onto a free rod and tilts: beyond fig4's 4 deg bound in six of the seven
+    # beliefs once settled, though not before. The least tilted settled start is planned
+    # first, and it is admissible (the least tilted belief before settling was not).
+    first = replanner.next_request()
+    c = first.configuration
+    reduced, planner, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
+    assert planner.violation(start) == ''
+    assert np.degrees(np.arccos(start.rotation[2, 2])) < 4.0
 
 
 def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
