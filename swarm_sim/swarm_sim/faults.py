@@ -153,6 +153,55 @@ class FaultPlan:
                 'silent_hold': self.silent_hold, 'drop': self.drop}
 
 
+class ReplanHold:
+    """When the sim holds its clock: while the swarm waits for a re-plan (issue 7).
+
+    After a death every agent left asks for a plan without the dead and holds still until
+    it comes. The steps that a sim runs meanwhile move nobody, but they count against the
+    run's step limit, and the planner's time is wall clock: on a loaded machine a re-plan of
+    30 s ran 300 of oct8free's 600 steps out, and one still planning when the limit came
+    ended the run (kill 2@30, seeds 4, 6 and 8 of 10, commit 626de14). So the sim holds
+    between two time-steps from the first request for its own set of dead agents until the
+    plan for its live agents is out, for at most ``limit`` seconds (wall clock; then it goes
+    on, and the agents keep holding still until a plan comes).
+
+    Parameters
+    ----------
+    limit : float
+        Longest hold [s]; 0 never holds.
+    """
+
+    def __init__(self, limit: float) -> None:
+        if not limit >= 0.0:
+            raise ValueError(f'the longest hold must be >= 0 s, got {limit}')
+        self.limit = float(limit)
+        self.requested: set[tuple[int, ...]] = set()
+        self.planned: set[tuple[int, ...]] = set()
+        self.since: float | None = None     #: when the current hold began [s, monotonic]
+        self.holds = 0
+        self.held_s = 0.0
+        self.gave_up = 0
+
+    def hold(self, dead: list[int], live: list[int], now: float) -> bool:
+        """Tell whether the next time-step waits (and account for the hold)."""
+        waiting = (self.limit > 0.0 and tuple(sorted(dead)) in self.requested
+                   and tuple(live) not in self.planned)
+        if waiting and self.since is None:
+            self.since, self.holds = now, self.holds + 1
+        if waiting and now - self.since <= self.limit:
+            return True
+        if self.since is not None:
+            self.held_s += now - self.since
+            self.gave_up += waiting
+            self.since = None
+            self.requested.discard(tuple(sorted(dead)))   # given up on: do not hold again
+        return False
+
+    def as_dict(self) -> dict:
+        """Return the holds for the report."""
+        return {'holds': self.holds, 'held_s': self.held_s, 'gave_up': self.gave_up}
+
+
 class FaultWorld:
     """The sim's truth when agents can die: a :class:`SimWorld` over the agents still alive.
 

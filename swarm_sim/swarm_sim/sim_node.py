@@ -25,6 +25,9 @@ dead: :class:`swarm_sim.faults.FaultWorld` releases its rod and the load settles
 others (:mod:`swarm_planner.degraded`'s model), it gets no more turns or measurements and
 vanishes from the others' bearings (its beacon went dark); the step goes on with the next
 agent. Fewer than six left, or a load that cannot settle, ends the run (``load_fell``).
+Between two steps the sim holds its clock while the agents left wait for their re-plan (from
+the first request for its set of dead agents until the plan for its live agents is out, at
+most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`).
 ``drop_probability`` loses each bearings message with that probability (seeded by ``seed``,
 :class:`swarm_agent.faults.Dropper`); the truth is drawn first, so the physics does not
 depend on it. The agents' ``liveness_timeout`` must be well below ``turn_timeout``: a turn
@@ -51,21 +54,24 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt64
+from std_msgs.msg import Float64MultiArray, UInt64
 from visualization_msgs.msg import MarkerArray
 
 from swarm_agent.faults import Dropper
 from swarm_msgs_py import convert, markers, topics
 from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, PlanarStep, STEP_PERIOD_NS, WORLD_FRAME
+from swarm_planner.degraded import plan_from_msg, request_from_msg
 
-from .faults import FaultWorld
+from .faults import FaultWorld, ReplanHold
 from .startup import check_start
 from .world import SimWorld
 
 #: Default turn deadline [s of wall time]: a turn takes milliseconds, and may wait for one
 #: expired update (the agents' liveness deadline, 2 s by default).
 TURN_TIMEOUT = 8.0
+#: Default longest hold of the clock for a re-plan [s of wall time] (:class:`ReplanHold`).
+REPLAN_HOLD = 600.0
 
 WORLD_MARKERS = '/world/obstacles'
 SCENE_MARKERS = '/viz/scene'
@@ -98,6 +104,7 @@ class SimNode(Node):
         self.declare_parameter('extra_subscribers', 0)
         self.declare_parameter('turn_timeout', TURN_TIMEOUT)
         self.declare_parameter('drop_probability', 0.0)
+        self.declare_parameter('replan_hold', REPLAN_HOLD)
         path = self.get_parameter('scenario').value
         if not path:
             raise ValueError('parameter scenario: give the path of a scenario file')
@@ -117,6 +124,11 @@ class SimNode(Node):
         drop = self.get_parameter('drop_probability').value
         if not 0.0 <= drop < 1.0:
             raise ValueError(f'parameter drop_probability: must be in [0, 1), got {drop}')
+        hold = float(self.get_parameter('replan_hold').value)
+        if not hold >= 0.0:
+            raise ValueError(f'parameter replan_hold: must be >= 0 s, got {hold}')
+        self.replan_hold = ReplanHold(hold)
+        self.held = False
         check_start(self.scenario)
         self.world = FaultWorld(SimWorld(self.scenario, np.random.default_rng(seed)))
         n = self.scenario.n_agents
@@ -140,6 +152,10 @@ class SimNode(Node):
             Vector3Stamped, topics.command_topic(i),
             lambda msg, i=i: self._on_command(i, msg), topics.COMMAND_DURABLE_QOS)
             for i in range(n)]
+        self.create_subscription(Float64MultiArray, topics.REPLAN_REQUEST,
+                                 self._on_replan_request, topics.REPLAN_REQUEST_QOS)
+        self.create_subscription(Float64MultiArray, topics.REPLAN, self._on_replan,
+                                 topics.LATCHED_QOS)
         self.world_pub.publish(markers.obstacle_markers(self.scenario.obstacles))
 
         self.order: list[int] = []
@@ -220,6 +236,10 @@ class SimNode(Node):
         The agent whose turn it is died if its deadline passed (having answered before); any
         live agent whose command topic has no publisher any more died too.
         """
+        if self.held:
+            if not self._hold():
+                self._begin_step()
+            return
         if self.done or not self.order or not self.started_wall:
             return
         gone = [i for i in self.world.live if self.cmd_subs[i].get_publisher_count() == 0]
@@ -259,7 +279,36 @@ class SimNode(Node):
         self.world.end_step()
         if self.world.reached() or self.world.k >= self.max_steps:
             self._finish()
-        else:
+        elif not self._hold():
+            self._begin_step()
+
+    # --- re-plans: the clock holds while the swarm waits for one --------------------------
+
+    def _hold(self) -> bool:
+        """Tell whether the next step waits for a re-plan (:class:`ReplanHold`)."""
+        was = self.held
+        self.held = self.replan_hold.hold(list(self.world.dead), self.world.live,
+                                          time.monotonic())
+        if self.held != was:
+            self.get_logger().info(
+                f'step {self.world.k}: holding the clock for the re-plan without agents '
+                f'{sorted(self.world.dead)}' if self.held else
+                f'step {self.world.k}: the clock goes on')
+        return self.held
+
+    def _on_replan_request(self, msg: Float64MultiArray) -> None:
+        try:
+            self.replan_hold.requested.add(request_from_msg(msg, self.n).dead)
+        except ContractError:
+            return   # the planner counts and logs bad requests
+
+    def _on_replan(self, msg: Float64MultiArray) -> None:
+        try:
+            live, _ = plan_from_msg(msg, self.n)
+        except ContractError:
+            return
+        self.replan_hold.planned.add(tuple(live))
+        if self.held and not self._hold():
             self._begin_step()
 
     def _on_command(self, i: int, msg: Vector3Stamped) -> None:
@@ -313,6 +362,7 @@ class SimNode(Node):
             'turn_latency_ms': latency_percentiles(lat, np.array(self.turn_first, dtype=bool)),
             'rejected_commands': self.rejected,
             'bearings_dropped': self.dropper.dropped,
+            'replan_hold': self.replan_hold.as_dict(),
         }
         if self.result_path:
             Path(self.result_path).write_text(json.dumps(result, indent=2) + '\n')

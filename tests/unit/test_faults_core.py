@@ -23,7 +23,8 @@ from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim import scenarios
-from swarm_sim.faults import FaultPlan, FaultSpecError, FaultWorld, Kill, parse_fault, Silence
+from swarm_sim.faults import (FaultPlan, FaultSpecError, FaultWorld, Kill, parse_fault,
+                              ReplanHold, Silence)
 from swarm_sim.inprocess import run_inprocess
 from swarm_sim.world import SimWorld
 
@@ -397,3 +398,24 @@ def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
     closer = small.space.move_agent(settled, 2, 0.01 * away).state
     assert make_planner(reduced).violation(closer) == ''
     assert small.violation(closer) == 'collision'
+
+
+def test_the_sim_holds_its_clock_from_the_request_until_the_plan_is_out():
+    hold = ReplanHold(limit=60.0)
+    live = [0, 1, 3, 4, 5, 6, 7]
+    assert not hold.hold([], list(range(8)), 0.0)           # nobody died
+    assert not hold.hold([2], live, 1.0)                    # died, nobody asked yet
+    hold.requested.add((2,))
+    assert hold.hold([2], live, 2.0) and hold.hold([2], live, 30.0)
+    hold.planned.add(tuple(live))
+    assert not hold.hold([2], live, 32.5)
+    assert hold.as_dict() == {'holds': 1, 'held_s': 30.5, 'gave_up': 0}
+    # A second death: held again, but not past the limit, and not again for that set.
+    hold.requested.add((2, 5))
+    rest = [0, 1, 3, 4, 6, 7]
+    assert hold.hold([2, 5], rest, 100.0) and hold.hold([2, 5], rest, 160.0)
+    assert not hold.hold([2, 5], rest, 160.5) and not hold.hold([2, 5], rest, 161.0)
+    assert hold.as_dict() == {'holds': 2, 'held_s': 91.0, 'gave_up': 1}
+    assert not ReplanHold(limit=0.0).hold([2], live, 0.0)
+    with pytest.raises(ValueError):
+        ReplanHold(-1.0)
