@@ -113,9 +113,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                         help="'crawl' (Swarm-CPRM) or 'straight' (the PRM baseline)")
     parser.add_argument('--frames', type=int, default=6, help='frames in the PNG (default 6)')
     parser.add_argument('--inflation', type=float, default=0.0, metavar='M',
-                        help="inflate the obstacles by M metres (default 0: the paper's "
-                             "problem; a plan for run_scenario --plan keeps the scenario's "
-                             "limits.inflation, as the planner node does)")
+                        help="inflate the obstacles, move the walls in and keep the agents "
+                             "apart by M metres (default 0: the paper's problem; a plan for "
+                             "run_scenario --plan keeps the scenario's limits.inflation, as "
+                             "the planner node does)")
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
     if not args.time_limit > 0.0:
