@@ -50,6 +50,7 @@ import re
 import sys
 import time
 from collections import Counter
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -160,27 +161,28 @@ class AgentNode(Node):
         self._waiting: tuple[int, float] | None = None   # (t_k, since) of an overdue update
 
         i = agent_id
-        self.estimate_pub = self.create_publisher(Odometry, topics.estimate_topic(i),
-                                                  topics.ESTIMATE_DURABLE_QOS)
-        self.command_pub = self.create_publisher(Vector3Stamped, topics.command_topic(i),
-                                                 topics.COMMAND_DURABLE_QOS)
-        self.create_subscription(Vector3Stamped, topics.odom_step_topic(i), self._on_odometry,
-                                 topics.MEASUREMENT_QOS)
-        self.create_subscription(JointState, topics.bearings_topic(i), self._on_bearings,
-                                 topics.MEASUREMENT_QOS)
-        self.create_subscription(UInt64, topics.turn_topic(i), self._on_turn,
-                                 topics.COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, topics.WAYPOINTS, self._on_waypoints,
-                                 topics.LATCHED_QOS)
-        self.create_subscription(Float64MultiArray, topics.REPLAN, self._on_replan,
-                                 topics.LATCHED_QOS)
-        self.replan_pub = self.create_publisher(Float64MultiArray, topics.REPLAN_REQUEST,
-                                                topics.REPLAN_REQUEST_QOS)
+        # Without rclpy's default event handlers: see topics.LOCKSTEP_PUBLISHER_EVENTS.
+        advertise = partial(self.create_publisher,
+                            event_callbacks=topics.LOCKSTEP_PUBLISHER_EVENTS)
+        subscribe = partial(self.create_subscription,
+                            event_callbacks=topics.LOCKSTEP_SUBSCRIPTION_EVENTS)
+        self.estimate_pub = advertise(Odometry, topics.estimate_topic(i),
+                                      topics.ESTIMATE_DURABLE_QOS)
+        self.command_pub = advertise(Vector3Stamped, topics.command_topic(i),
+                                     topics.COMMAND_DURABLE_QOS)
+        subscribe(Vector3Stamped, topics.odom_step_topic(i), self._on_odometry,
+                  topics.MEASUREMENT_QOS)
+        subscribe(JointState, topics.bearings_topic(i), self._on_bearings, topics.MEASUREMENT_QOS)
+        subscribe(UInt64, topics.turn_topic(i), self._on_turn, topics.COMMAND_QOS)
+        subscribe(Float64MultiArray, topics.WAYPOINTS, self._on_waypoints, topics.LATCHED_QOS)
+        subscribe(Float64MultiArray, topics.REPLAN, self._on_replan, topics.LATCHED_QOS)
+        self.replan_pub = advertise(Float64MultiArray, topics.REPLAN_REQUEST,
+                                    topics.REPLAN_REQUEST_QOS)
         for j in range(scenario.n_agents):
             if j != i:
-                self.create_subscription(Odometry, topics.estimate_topic(j),
-                                         lambda msg, j=j: self._on_peer_estimate(msg, j),
-                                         topics.ESTIMATE_DURABLE_QOS)
+                subscribe(Odometry, topics.estimate_topic(j),
+                          lambda msg, j=j: self._on_peer_estimate(msg, j),
+                          topics.ESTIMATE_DURABLE_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(0.05, self.liveness_timeout / 4.0), self._check_deadline,
                           clock=steady)

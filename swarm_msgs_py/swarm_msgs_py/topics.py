@@ -22,6 +22,7 @@ truth topics are for evaluation and recording; no agent subscribes to them.
 
 from __future__ import annotations
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from .types import check_agent_id
@@ -108,3 +109,13 @@ LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 #: Ground truth for recording and evaluation.
 TRUTH_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
                        reliability=ReliabilityPolicy.RELIABLE)
+
+#: Event callbacks of the lockstep's publishers and subscriptions (sim and agents): none.
+#: rclpy's default gives every publisher and subscription two event handlers (incompatible
+#: QoS, incompatible type), each a waitable that the single-threaded executor adds to its wait
+#: set at every wake-up: 60 in the sim of six agents, 30 in an agent. Without them a fig5 run
+#: of 200 steps took about a quarter less CPU over all its processes (docs/RESULTS.md, "Speed:
+#: live against in-process"). The QoS of these entities is this module's contract; a
+#: foreign node whose QoS does not match is still warned by its own default handlers.
+LOCKSTEP_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+LOCKSTEP_SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)

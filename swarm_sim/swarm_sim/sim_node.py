@@ -43,6 +43,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -135,27 +136,28 @@ class SimNode(Node):
         self.dropper = Dropper(drop, seed, n)
         self.n = n
 
-        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, topics.CLOCK_QOS)
-        self.truth_agents_pub = self.create_publisher(PoseArray, topics.TRUTH_AGENTS,
-                                                      topics.TRUTH_QOS)
-        self.truth_load_pub = self.create_publisher(PoseStamped, topics.TRUTH_LOAD,
-                                                    topics.TRUTH_QOS)
-        self.scene_pub = self.create_publisher(MarkerArray, SCENE_MARKERS, topics.TRUTH_QOS)
-        self.world_pub = self.create_publisher(MarkerArray, WORLD_MARKERS, topics.LATCHED_QOS)
-        self.odom_pubs = [self.create_publisher(Vector3Stamped, topics.odom_step_topic(i),
-                                                topics.MEASUREMENT_QOS) for i in range(n)]
-        self.bearing_pubs = [self.create_publisher(JointState, topics.bearings_topic(i),
-                                                   topics.MEASUREMENT_QOS) for i in range(n)]
-        self.turn_pubs = [self.create_publisher(UInt64, topics.turn_topic(i),
-                                                topics.COMMAND_QOS) for i in range(n)]
-        self.cmd_subs = [self.create_subscription(
-            Vector3Stamped, topics.command_topic(i),
-            lambda msg, i=i: self._on_command(i, msg), topics.COMMAND_DURABLE_QOS)
-            for i in range(n)]
-        self.create_subscription(Float64MultiArray, topics.REPLAN_REQUEST,
-                                 self._on_replan_request, topics.REPLAN_REQUEST_QOS)
-        self.create_subscription(Float64MultiArray, topics.REPLAN, self._on_replan,
-                                 topics.LATCHED_QOS)
+        # Without rclpy's default event handlers: see topics.LOCKSTEP_PUBLISHER_EVENTS.
+        advertise = partial(self.create_publisher,
+                            event_callbacks=topics.LOCKSTEP_PUBLISHER_EVENTS)
+        subscribe = partial(self.create_subscription,
+                            event_callbacks=topics.LOCKSTEP_SUBSCRIPTION_EVENTS)
+        self.clock_pub = advertise(ClockMsg, topics.CLOCK, topics.CLOCK_QOS)
+        self.truth_agents_pub = advertise(PoseArray, topics.TRUTH_AGENTS, topics.TRUTH_QOS)
+        self.truth_load_pub = advertise(PoseStamped, topics.TRUTH_LOAD, topics.TRUTH_QOS)
+        self.scene_pub = advertise(MarkerArray, SCENE_MARKERS, topics.TRUTH_QOS)
+        self.world_pub = advertise(MarkerArray, WORLD_MARKERS, topics.LATCHED_QOS)
+        self.odom_pubs = [advertise(Vector3Stamped, topics.odom_step_topic(i),
+                                    topics.MEASUREMENT_QOS) for i in range(n)]
+        self.bearing_pubs = [advertise(JointState, topics.bearings_topic(i),
+                                       topics.MEASUREMENT_QOS) for i in range(n)]
+        self.turn_pubs = [advertise(UInt64, topics.turn_topic(i),
+                                    topics.COMMAND_QOS) for i in range(n)]
+        self.cmd_subs = [subscribe(Vector3Stamped, topics.command_topic(i),
+                                   lambda msg, i=i: self._on_command(i, msg),
+                                   topics.COMMAND_DURABLE_QOS) for i in range(n)]
+        subscribe(Float64MultiArray, topics.REPLAN_REQUEST, self._on_replan_request,
+                  topics.REPLAN_REQUEST_QOS)
+        subscribe(Float64MultiArray, topics.REPLAN, self._on_replan, topics.LATCHED_QOS)
         self.world_pub.publish(markers.obstacle_markers(self.scenario.obstacles))
 
         self.order: list[int] = []
