@@ -110,3 +110,17 @@ def test_a_command_that_lets_go_hands_the_load_over_in_the_sim_before_the_step()
     np.testing.assert_array_equal(odometry, [0.0, 0.005])
     assert world.switches == 1 and np.array_equal(world.carrying(), after)
     assert np.linalg.norm(world.configuration().agents[released] - x) > 0.004
+
+
+def test_an_agent_keeps_the_whole_margin_from_the_others_and_half_from_obstacles() -> None:
+    """Both of a pair step on estimates: between agents the planner's whole clearance."""
+    from swarm_sim import scenarios
+    fig4 = scenarios.load('fig4')
+    world = AgentCore(0, fig4).planner.world
+    assert world.geometry.clearance == fig4.limits.inflation == 0.03
+    assert world.geometry.inflation == fig4.limits.agent_inflation == 0.015
+    x = np.array([[1.0, 1.0], [1.0 + 2 * fig4.agent_radius + 0.025, 1.0]]
+                 + [[1.6 + 0.2 * k, 2.0] for k in range(6)])
+    assert world.agent_collides(x, 0)                    # 25 mm apart: closer than 3 cm
+    x[1, 0] += 0.01
+    assert not world.agent_collides(x, 0)
