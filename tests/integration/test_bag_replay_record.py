@@ -33,7 +33,10 @@ PUBLISHABLE: Dict[str, tuple] = {
                        '/array_topic': 'test_msgs/msg/Arrays'}),
     'bag_with_topics_and_service_events': (1.0, {'/test_topic1': 'test_msgs/msg/Strings',
                                                  '/test_topic2': 'test_msgs/msg/Strings'}),
-    'rewriter_b': (1.0, {'/a_empty': 'test_msgs/msg/Empty',
+    # Both topics were recorded transient local, keep_last(1), and are replayed so (as
+    # rosbag2 does): a sample not yet acknowledged is overwritten by the next. At rate 1
+    # (c_strings: 50 messages in 0.22 s) a loaded machine's reader lost some; at 0.2 not.
+    'rewriter_b': (0.2, {'/a_empty': 'test_msgs/msg/Empty',
                          '/c_strings': 'test_msgs/msg/Strings'}),
     'test_bag_for_seek': (1.0, {'/topic1': 'test_msgs/msg/BasicTypes'}),
     'topics_and_services': (1.0, {'/parameter_events': 'rcl_interfaces/msg/ParameterEvent',

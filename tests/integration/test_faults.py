@@ -191,8 +191,8 @@ def test_a_lossy_network_loses_messages_and_the_run_completes(
 
 # --- bad publishers ------------------------------------------------------------------------------
 
-#: The flooded run's length (time-steps).
-FLOOD_STEPS = 40
+#: The flooded run's length (time-steps; short6 seed 3 reaches its goal at step 58).
+FLOOD_STEPS = 50
 #: The wall time between two bursts of bad estimates [s].
 FLOOD_PERIOD_S = 0.2
 #: What the foreign node publishes, and the cause each is counted under by every agent.
@@ -237,8 +237,11 @@ def test_bad_publishers_are_rejected_by_cause_and_nobody_diverges(
                           '--timeout', '200', '--max-steps', str(FLOOD_STEPS)],
                          name='run_scenario')
     # The foreign node: on every agent's estimate topic, every kind of bad estimate, near
-    # where the agent's genuine estimates are (so that only the one fault is wrong).
-    newest: dict[int, AgentEstimate] = {}
+    # where the agent's genuine estimates are (so that only the one fault is wrong); until
+    # an agent's first estimate is heard, where the plan starts it. (Waiting for all six
+    # first let a fast run end before the first burst: 40 steps in 2.6 s at load 11.)
+    start = load_plan_file(short6_plan, 6).configurations[0].agents
+    newest = {j: AgentEstimate(j, start[j], 1e-4 * np.eye(2), 0) for j in range(6)}
     pubs = []
 
     def genuine(msg: Odometry, j: int) -> None:
@@ -269,7 +272,7 @@ def test_bad_publishers_are_rejected_by_cause_and_nobody_diverges(
         """
         matched = min(p.get_subscription_count() for p in pubs) >= 7
         now = time.monotonic()
-        if matched and len(newest) == 6 and now >= sent['next']:
+        if matched and now >= sent['next']:
             for j, e in newest.items():
                 for kind in BAD:
                     pubs[j].publish(bad_estimate(kind, j, e.stamp_ns, e.position))

@@ -37,7 +37,9 @@ pytestmark = pytest.mark.integration
 # What crosses in the DDS test: sample -> (replay arguments, {topic: type}).
 TRAFFIC = {
     'talker': (['--rate', '5'], {'/topic': 'std_msgs/msg/String'}),
-    'nav2_turtlebot': (['--topics', '/odom', '/amcl_pose', '--rate', '50'],
+    # /amcl_pose is transient local, keep_last(1) (replayed so): at rate 50 (~70 messages/s)
+    # a reader at load ~11 lost one; at 20 it keeps up.
+    'nav2_turtlebot': (['--topics', '/odom', '/amcl_pose', '--rate', '20'],
                        {'/odom': 'nav_msgs/msg/Odometry',
                         '/amcl_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped'}),
 }
