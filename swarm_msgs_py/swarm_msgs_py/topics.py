@@ -16,7 +16,8 @@
 
 Agents live in the namespace ``agent_<i>``; between agents travels ONLY the estimate (Sec.
 II-B). After agents died (issue 7), the others ask the planner for a plan without them and
-get it on ``/planner/replan`` (the encodings are :mod:`swarm_planner.degraded`'s). The
+get it on ``/planner/replan`` (the encodings are :mod:`swarm_planner.degraded`'s). The sim
+listens to both, holding its clock while the swarm waits for the re-plan. The
 truth topics are for evaluation and recording; no agent subscribes to them.
 """
 
