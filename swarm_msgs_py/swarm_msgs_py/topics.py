@@ -114,7 +114,7 @@ TRUTH_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
 #: Event callbacks of the lockstep's publishers and subscriptions (sim and agents): none.
 #: rclpy's default gives every publisher and subscription two event handlers (incompatible
 #: QoS, incompatible type), each a waitable that the single-threaded executor adds to its wait
-#: set at every wake-up: 60 in the sim of six agents, 30 in an agent. Without them a fig5 run
+#: set at every wake-up: 62 in the sim of six agents, 26 in an agent. Without them a fig5 run
 #: of 200 steps took about a quarter less CPU over all its processes (docs/RESULTS.md, "Speed:
 #: live against in-process"). The QoS of these entities is this module's contract; a
 #: foreign node whose QoS does not match is still warned by its own default handlers.

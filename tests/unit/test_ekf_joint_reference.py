@@ -35,19 +35,10 @@ class ReferenceJointEKF:
                  fusion_inflation: float = 9.0,
                  follow_steps: int = 150, follow_noise: float = 9e-6,
                  ray_init: bool = True) -> None:
+        # The arguments are the ones JointEKF validated in the same test (no checks here).
         ids = np.asarray(agent_ids, dtype=int)
         self.batch_shape = ids.shape
         self.n_agents = N = int(n_agents)
-        if N < 2 or np.any(ids < 0) or np.any(ids >= N):
-            raise ValueError(f'agent ids must lie in 0..{N - 1} (N >= 2)')
-        if anchor is not None and not 0 <= anchor < N:
-            raise ValueError(f'anchor must be an agent id in 0..{N - 1}, got {anchor!r}')
-        if anchor is not None and np.any(ids == anchor):
-            raise ValueError('the anchor knows its position and runs no filter')
-        if not fusion_inflation >= 1.0:
-            raise ValueError(f'fusion_inflation must be >= 1, got {fusion_inflation!r}')
-        if not ray_length > 0.0:
-            raise ValueError(f'ray_length must be > 0, got {ray_length!r}')
         self.noise = noise
         self.anchor = anchor
         self.field = None if field is None else np.asarray(field, dtype=float)
@@ -62,8 +53,6 @@ class ReferenceJointEKF:
         # The states of X^i ("slots"): the agent itself and its peers, never the anchor.
         others = N - 1 - (anchor is not None)
         k = others if max_peers is None else min(int(max_peers), others)
-        if k < 0:
-            raise ValueError(f'max_peers must be >= 0, got {max_peers!r}')
         cyc = (self.ids[:, None] + np.arange(1, N)[None, :]) % N       # (M, N-1), cyclic
         if anchor is not None:
             cyc = cyc[cyc != anchor].reshape(M, N - 2)

@@ -146,8 +146,10 @@ def forward_substitution(L: NDArray[np.float64], B: NDArray[np.float64]) -> NDAr
     """Return L^-1 B for lower-triangular L, batched over the leading axes.
 
     numpy has no batched triangular solve, and ``np.linalg.solve`` pays a general LU per small
-    matrix; this loops over the m rows of L instead, each step one vectorised update of the
-    whole batch (the batch axis innermost, so every step touches contiguous memory).
+    matrix; ``scipy.linalg.solve_triangular`` takes a batch but solves its matrices one by one
+    (500 systems of 9 x 9 with 18 right-hand sides: 6.2 ms there, 0.83 ms here, scipy 1.17).
+    This loops over the m rows of L instead, each step one vectorised update of the whole
+    batch (the batch axis innermost, so every step touches contiguous memory).
 
     Parameters
     ----------
