@@ -95,7 +95,8 @@ class RoadmapConfig:
     radius : float
         Longest candidate edge [m] (Euclidean in C).
     batch : int
-        Way-points added whenever no candidate path is left.
+        Way-points added whenever no candidate path is left (at least 1; 1 grows the road
+        map one way-point at a time, so its size is the vertices a query needed).
     max_vertices : int
         The road map stops growing here.
     time_limit : float
@@ -120,6 +121,12 @@ class RoadmapConfig:
     clock: str = 'wall'
     max_rounds: int | None = None
     extend: float = 0.5
+
+    def __post_init__(self) -> None:
+        """Reject a batch that cannot grow the road map."""
+        if isinstance(self.batch, bool) or not isinstance(self.batch, (int, np.integer)) \
+                or self.batch < 1:
+            raise ValueError(f'batch must be an integer >= 1, got {self.batch!r}')
 
 
 @dataclass

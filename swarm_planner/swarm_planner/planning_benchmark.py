@@ -39,12 +39,14 @@ PLANNERS = ('cprm', 'prm', 'ompl-prm', 'ompl-rrtconnect')
 
 
 def run_one(scenario_name: str, planner_name: str, seed: int, time_limit: float,
-            clock: str = 'wall', ompl_time_limit: float | None = None) -> dict[str, Any]:
+            clock: str = 'wall', ompl_time_limit: float | None = None,
+            batch: int = RoadmapConfig.batch) -> dict[str, Any]:
     """Run one planner on one scenario with one seed; return its record.
 
     ``clock`` is what ``time_limit`` counts for Swarm-CPRM and the PRM ('wall' or 'cpu');
     OMPL's ``solve`` counts wall-clock time, given ``ompl_time_limit`` (default
-    ``time_limit``).
+    ``time_limit``). ``batch`` is the road map's growth step for Swarm-CPRM and the PRM
+    (:class:`~swarm_planner.cprm.RoadmapConfig`; OMPL grows its own).
     """
     scenario = load(scenario_name)
     planner = make_planner(scenario)
@@ -65,10 +67,11 @@ def run_one(scenario_name: str, planner_name: str, seed: int, time_limit: float,
         return rec
     connector = 'crawl' if planner_name == 'cprm' else 'straight'
     result, _ = plan_scenario(scenario, np.random.default_rng(seed), connector,
-                              RoadmapConfig(time_limit=time_limit, clock=clock),
+                              RoadmapConfig(time_limit=time_limit, clock=clock,
+                                            batch=batch),
                               planner=planner)
-    rec.update(solved=result.solved, reason=result.reason, planning_s=result.planning_s,
-               cpu_s=result.cpu_s, vertices=result.vertices, arcs=result.arcs_tried,
+    rec.update(batch=batch, solved=result.solved, reason=result.reason,
+               planning_s=result.planning_s, cpu_s=result.cpu_s, vertices=result.vertices, arcs=result.arcs_tried,
                arcs_ok=result.arcs_ok, path_length=result.length,
                waypoints=len(result.waypoints), switches=result.switches,
                configurations=len(result.path))
@@ -212,6 +215,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                         help='per run [s] (default 60)')
     parser.add_argument('--clock', choices=('wall', 'cpu'), default='wall',
                         help="what --time-limit counts for cprm and prm (default wall)")
+    parser.add_argument('--batch', type=int, default=RoadmapConfig.batch,
+                        help='way-points the road map of cprm and prm adds each time no '
+                        f'candidate path is left (default {RoadmapConfig.batch})')
     parser.add_argument('--ompl-time-limit', type=float, default=None,
                         help='wall-clock limit for the OMPL planners [s] (default '
                         '--time-limit)')
@@ -230,6 +236,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error('--seeds and --baseline-seeds must be at least 1')
     if not args.time_limit > 0.0:
         parser.error('--time-limit must be positive')
+    if args.batch < 1:
+        parser.error('--batch must be at least 1')
     if args.ompl_time_limit is not None and not args.ompl_time_limit > 0.0:
         parser.error('--ompl-time-limit must be positive')
     for name in ('json', 'plot'):
@@ -255,11 +263,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     records = []
     for scen, name, seed in tqdm(jobs, disable=args.no_progress, desc='runs'):
         records.append(run_one(scen, name, seed, args.time_limit, args.clock,
-                               args.ompl_time_limit))
+                               args.ompl_time_limit, args.batch))
     rows = summarise(records, args.time_limit)
     print(markdown(rows))
     if args.json is not None:
         args.json.write_text(json.dumps({'time_limit': args.time_limit, 'clock': args.clock,
+                                         'batch': args.batch,
                                          'ompl_time_limit': args.ompl_time_limit,
                                          'summary': rows, 'runs': records}, indent=1)
                              + '\n', encoding='utf-8')

@@ -59,6 +59,34 @@ def test_plan_through_a_row_of_obstacles_is_admissible_everywhere() -> None:
     assert len(rm.vertices) >= result.vertices + 2
 
 
+@pytest.mark.parametrize('batch', [1, 4])
+def test_the_road_map_grows_by_its_batch(batch: int) -> None:
+    # A blocked straight line: the PRM baseline must grow; every growth asks for one batch.
+    sc = scenario(obstacles=ROW, start=(0.6, 0.95, 0.2), goal=(1.9, 1.0, 0.2))
+    planner = make_planner(sc)
+    rm = Roadmap(planner, sc.field, 'straight',
+                 config=RoadmapConfig(time_limit=60.0, clock='cpu', batch=batch))
+    asked: list[int] = []
+    grow = rm.grow
+
+    def counting(count: int, rng: np.random.Generator) -> int:
+        asked.append(count)
+        return grow(count, rng)
+
+    rm.grow = counting                                   # type: ignore[method-assign]
+    result = rm.plan(start_state(planner, sc), goal_state(planner, sc),
+                     np.random.default_rng(1))
+    assert result.solved, result.reason
+    assert asked and set(asked) == {batch}
+    assert result.vertices == 2 + batch * len(asked)     # no extensions in the baseline
+
+
+@pytest.mark.parametrize('batch', [0, -3, 2.5, True])
+def test_a_batch_that_cannot_grow_is_rejected(batch: object) -> None:
+    with pytest.raises(ValueError, match='batch'):
+        RoadmapConfig(batch=batch)                       # type: ignore[arg-type]
+
+
 def test_failed_arcs_leave_the_candidate_graph() -> None:
     sc = scenario(obstacles=ROW)
     planner = make_planner(sc)

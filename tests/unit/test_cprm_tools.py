@@ -69,7 +69,8 @@ def test_plan_rejects_bad_input_with_one_line(argv: list[str], message: str,
 @pytest.mark.parametrize('argv', [['--scenario', 'fig5', '--time-limit', '0'],
                                   ['--scenario', 'fig5', '--plot', 'x.jpg'],
                                   ['--scenario', 'fig5', '--json', '/no/such/dir/x.json'],
-                                  ['--scenario', 'fig5', '--inflation', '-0.01']])
+                                  ['--scenario', 'fig5', '--inflation', '-0.01'],
+                                  ['--scenario', 'fig5', '--batch', '0']])
 def test_plan_validates_options(argv: list[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         plan_cli.main(argv)
@@ -80,8 +81,9 @@ def test_benchmark_summary_and_table(small: Path, tmp_path: Path) -> None:
     out = tmp_path / 'bench.json'
     assert planning_benchmark.main(['--scenarios', str(small), '--planners', 'prm',
                                     '--seeds', '2', '--time-limit', '10', '--no-progress',
-                                    '--json', str(out)]) == 0
+                                    '--batch', '3', '--json', str(out)]) == 0
     doc = json.loads(out.read_text())
+    assert doc['batch'] == 3 and all(r['batch'] == 3 for r in doc['runs'])
     rows = {r['planner']: r for r in doc['summary']}
     assert set(rows) == {'prm'}
     assert rows['prm']['runs'] == 2 and rows['prm']['solved'] == sum(
@@ -117,9 +119,10 @@ def test_benchmark_counts_the_straight_lines_joint_moves_apart(tmp_path: Path) -
     assert png.stat().st_size > 10_000
 
 
-def test_benchmark_rejects_unknown_planner() -> None:
+@pytest.mark.parametrize('argv', [['--planners', 'astar'], ['--batch', '0']])
+def test_benchmark_rejects_bad_options(argv: list[str]) -> None:
     with pytest.raises(SystemExit) as exc:
-        planning_benchmark.main(['--planners', 'astar'])
+        planning_benchmark.main(argv)
     assert exc.value.code == 2
 
 
