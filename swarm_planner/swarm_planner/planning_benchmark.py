@@ -71,8 +71,8 @@ def run_one(scenario_name: str, planner_name: str, seed: int, time_limit: float,
                                             batch=batch),
                               planner=planner)
     rec.update(batch=batch, solved=result.solved, reason=result.reason,
-               planning_s=result.planning_s, cpu_s=result.cpu_s, vertices=result.vertices, arcs=result.arcs_tried,
-               arcs_ok=result.arcs_ok, path_length=result.length,
+               planning_s=result.planning_s, cpu_s=result.cpu_s, vertices=result.vertices,
+               arcs=result.arcs_tried, arcs_ok=result.arcs_ok, path_length=result.length,
                waypoints=len(result.waypoints), switches=result.switches,
                configurations=len(result.path))
     if result.solved:
