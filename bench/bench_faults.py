@@ -123,7 +123,7 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replan_s': [d.get('planning_s') for d in r['replan_details']],
                      'replan_attempts': [
                          {k: d.get(k) for k in ('requester', 'status', 'planning_s', 'cpu_s',
-                                                'waypoints', 'error') if k in d}
+                                                'waypoints', 'levelled', 'error') if k in d}
                          for d in r['replan_details']],
                      'final_load_error': r['final_load_error'], 'wall_s': r['wall_s'],
                      'load_1min': os.getloadavg()[0]})
@@ -265,7 +265,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'blocked_steps': s['blocked_steps'], 'takeovers': s.get('takeovers'),
                      'load_fell': s.get('load_fell'),
                      'replans': [{k: e.get(k) for k in ('dead', 'requester', 'status', 'cpu_s',
-                                                        'waypoints', 'margins', 'error')
+                                                        'waypoints', 'margins', 'levelled',
+                                                        'error')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),

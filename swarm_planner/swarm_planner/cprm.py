@@ -75,6 +75,14 @@ class SamplerConfig:
         use the rest: agents moving one at a time tilt the load on the way).
     max_tries : int
         Draws per way-point before giving up.
+    sides : tuple of int, optional
+        The side of its node's rod each agent stands on (+1: its twist counter-clockwise,
+        -1: clockwise; :func:`~swarm_planner.local_planner.sides`). Default alternating by
+        index, +1 first, as the start and goal states are made. A swarm that lost agents
+        keeps its agents' sides, which no longer alternate by the new indices (oct8 without
+        agent 2: +, -, -, +, -, +, -); with the default every way-point would put agents
+        3-7 on the other side of their rods, which they cannot cross under, so no arc but
+        the failed ones' kept progress connects the start (fig4, kill 2@40).
     """
 
     height: tuple[float, float] = (0.14, 0.26)
@@ -82,6 +90,7 @@ class SamplerConfig:
     free_extension: tuple[float, float] = (0.02, 0.15)
     tilt_fraction: float = 0.5
     max_tries: int = 200
+    sides: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -239,6 +248,10 @@ class Roadmap:
         cfg = self.sampler
         inset = sp.platform.radius + 0.5 * sp.L
         (x0, x1), (y0, y1) = self.field
+        sign = ((-1.0) ** np.arange(sp.n) if cfg.sides is None
+                else np.asarray(cfg.sides, dtype=float))
+        if sign.shape != (sp.n,) or not np.all(np.abs(sign) == 1.0):
+            raise ValueError(f'sides must be {sp.n} values of +1 or -1, got {cfg.sides}')
         for _ in range(cfg.max_tries):
             p = np.array([rng.uniform(x0 + inset, x1 - inset),
                           rng.uniform(y0 + inset, y1 - inset), rng.uniform(*cfg.height)])
@@ -246,7 +259,7 @@ class Roadmap:
             axis = rng.uniform(0.0, 2.0 * np.pi)
             pose = LoadPose.from_euler(p, rng.uniform(-np.pi, np.pi), tilt * np.cos(axis),
                                        tilt * np.sin(axis))
-            twist = rng.uniform(*cfg.twist, sp.n) * (-1.0) ** np.arange(sp.n)
+            twist = rng.uniform(*cfg.twist, sp.n) * sign
             try:
                 s = sp.initial_state(pose, twist,
                                      free_extension=rng.uniform(*cfg.free_extension))

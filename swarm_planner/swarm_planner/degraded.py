@@ -47,15 +47,24 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, Cylinder,
                                  finite_array, LoadPose, PlatformSpec, Scenario, Waypoints)
 
-from .cprm import goal_state, make_planner, Roadmap, RoadmapConfig
+from .cprm import (goal_state, make_planner, PlanResult, Roadmap, RoadmapConfig,
+                   SamplerConfig)
 from .cspace import CState, MoveError
-from .local_planner import LocalPlanner, sides
+from .local_planner import Arc, LocalPlanner, sides
 
 #: Height [m] of a dead robot's body, an obstacle from then on: the collision model's agent
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
 DEAD_BODY_HEIGHT = 0.05
 #: The agents' twist at the goal [rad] (:func:`swarm_planner.cprm.goal_state`'s default).
 GOAL_TWIST = float(np.deg2rad(30.0))
+#: A free rod's length at the re-plan's goal, L + e dL: e the sampler's largest
+#: (:class:`swarm_planner.cprm.SamplerConfig`), 9 mm beyond L in fig4, within a step epsilon.
+#: A free agent farther than epsilon from its goal position steps along zeta_i, whose
+#: -(l_i - L) grad g_i pulls it toward L: with the initial state's e = 0.5 (30 mm) it
+#: balanced ~12 mm short and the arc stalled (fig4 without agent 2, seed 0's settled starts
+#: of agents 5 and 7: 0 and 2 of 12 arcs from way-points within 0.5 m reached the goal; 7
+#: and 4 of 12 with this).
+GOAL_FREE_EXTENSION = 0.15
 
 
 class DegradedError(ValueError):
@@ -195,13 +204,16 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
       hold the load 37 mm from the goal (the tolerance is 20 mm); the local planner's arc to
       it ends on the start's carriers and fails (``'branch'``), so Swarm-CPRM detours
       through other way-points.
+
+    Its free rods are :data:`GOAL_FREE_EXTENSION` of dL beyond L, within a step of it.
     """
     side = sides(start).astype(float)
     twist = GOAL_TWIST * np.where(side == 0, 1.0, side)
     space = planner.space
     for carrying in (np.flatnonzero(start.carrying), None):
         try:
-            goal = space.initial_state(scenario.goal_pose, twist, carrying=carrying)
+            goal = space.initial_state(scenario.goal_pose, twist, carrying=carrying,
+                                       free_extension=GOAL_FREE_EXTENSION)
         except MoveError:
             continue
         if not planner.violation(goal):
@@ -253,24 +265,69 @@ def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
     return planner, {'obstacles': 0.0, 'bodies': 0.0}
 
 
+def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
+                   rng: np.random.Generator, time_limit: float, clock: str = 'wall'
+                   ) -> tuple[Arc | None, PlanResult]:
+    """Run Swarm-CPRM from ``start``, levelled first if it tilts beyond the bound.
+
+    After a carrier's death the load sinks onto a free rod and tilts (fig4, kill 2@40: six
+    of the seven settled starts beyond the 4 deg bound), and a start outside the admissible
+    set is refused by the road map. Such a start is first levelled by the local planner
+    (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt that
+    never raises it, every configuration checked), and the road map plans from where that
+    ends; the checks and the bounds are the road map's own. Its way-points keep every
+    agent's side (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as
+    :func:`held_goal` does for the goal).
+
+    Returns
+    -------
+    leg : Arc or None
+        The levelling leg (None: the start was admissible).
+    result : PlanResult
+        The road map's, from the end of ``leg`` (or ``start``) to the held goal
+        (:func:`held_goal`); unsolved with the leg's reason if the leg failed.
+    """
+    leg = None
+    if planner.violation(start) == 'tilt':
+        leg = planner.level(start, rng)
+        if not leg.success:
+            why = planner.violation(start, cos_tilt=planner.tilt_bound(start)) or leg.reason
+            return leg, PlanResult(False, f'the tilted start could not be levelled ({why})')
+    first = start if leg is None else leg.states[-1]
+    side = sides(first)
+    roadmap = Roadmap(planner, reduced.field, 'crawl',
+                      SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side))),
+                      RoadmapConfig(time_limit=time_limit, clock=clock))
+    return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng)
+
+
 def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
-           time_limit: float, clock: str = 'wall') -> Waypoints:
+           time_limit: float, clock: str = 'wall', info: dict | None = None) -> Waypoints:
     """Run Swarm-CPRM for the reduced swarm from ``start`` to the scenario's goal.
 
     ``clock`` is what ``time_limit`` [s] counts (:class:`~swarm_planner.cprm.RoadmapConfig`).
+    A start beyond the tilt bound is levelled first (:func:`level_and_plan`); the plan's
+    first way-point is ``start`` either way (where the agents stand). ``info``, if given,
+    gets ``levelled``: the leg's tilt before and after [deg] and its agent steps.
 
     Raises
     ------
     RuntimeError
         No plan was found within ``time_limit`` [s].
     """
-    roadmap = Roadmap(planner, reduced.field, 'crawl',
-                      config=RoadmapConfig(time_limit=time_limit, clock=clock))
-    result = roadmap.plan(start, held_goal(planner, reduced, start),
-                          np.random.default_rng(seed))
+    leg, result = level_and_plan(planner, reduced, start, np.random.default_rng(seed),
+                                 time_limit, clock)
+    if info is not None and leg is not None:
+        info['levelled'] = {'from_deg': _degrees_tilt(leg.states[0]),
+                            'to_deg': _degrees_tilt(leg.states[-1]), 'moves': leg.moves}
     if not result.solved:
         raise RuntimeError(f'Swarm-CPRM found no plan for {reduced.name}: {result.reason}')
-    return Waypoints(tuple(s.configuration() for s in result.waypoints))
+    states = ([] if leg is None else [start]) + list(result.waypoints)
+    return Waypoints(tuple(s.configuration() for s in states))
+
+
+def _degrees_tilt(state: CState) -> float:
+    return float(np.degrees(np.arccos(np.clip(state.rotation[2, 2], -1.0, 1.0))))
 
 
 def belief_tilt(platform: PlatformSpec, configuration: Configuration) -> float:
@@ -398,7 +455,8 @@ class Replanner:
                                        fit_pose(self.scenario.platform, c))
             planner, margins = replan_planner(self.scenario, reduced, start)
             record['margins'] = margins
-            waypoints = replan(planner, reduced, start, seed, self.time_limit, self.clock)
+            waypoints = replan(planner, reduced, start, seed, self.time_limit, self.clock,
+                               info=record)
         except (DegradedError, MoveError, RuntimeError) as err:
             with self._lock:
                 record.update(status='failed', planning_s=time.monotonic() - tic,

@@ -61,6 +61,11 @@ that is a failure, ``reason='branch'``). It fails when a whole time-step passes 
 able to move (``'blocked'``), when the agents stop getting closer (``'stalled'``), or after
 ``max_rounds`` time-steps (``'max_steps'``).
 
+Levelling (:meth:`LocalPlanner.level`): a start tilted beyond the bound (the load settled
+on the agents left after a death) is levelled by a descent of the tilt, one carrier a step
+along d n_z / d x_i, every configuration checked and the tilt never rising; the road map then
+plans from inside the bound.
+
 The live agent node calls :meth:`LocalPlanner.agent_step`: *agent i's next step toward the
 way-point, given the current configuration*.
 """
@@ -775,6 +780,89 @@ class LocalPlanner:
                 or _rotation_angle(s.rotation, goal.rotation) > self.pose_tol:
             return Arc(False, 'branch', states, events, k, rounds, moves)
         return Arc(True, '', states, events, k, rounds, moves)
+
+    # -- levelling a start beyond the tilt bound -------------------------------------------
+
+    def tilt_gradient(self, state: CState, i: int) -> FloatArray:
+        """Return d n_z / d x_i, shape (2,): how agent i's move changes the load's normal.
+
+        n = R e_z and dn = dtheta x n, so dn_z = dtheta_x n_y - dtheta_y n_x, with dtheta
+        from the load's compliance (:meth:`_compliance`); zero for a free agent.
+        """
+        nrm = state.rotation[:, 2]
+        return np.array([0.0, 0.0, 0.0, nrm[1], -nrm[0], 0.0]) @ self._compliance(state, i)
+
+    def level(self, start: CState, rng: np.random.Generator, tilt: float | None = None,
+              max_rounds: int | None = None) -> Arc:
+        """Level the load from ``start``: a constrained descent of its tilt, one agent a step.
+
+        A start tilted beyond ``max_tilt`` (the swarm settled on the agents left after a
+        death, :mod:`swarm_planner.degraded`) is not admissible, and no road map leaves it.
+        Here, in every time-step, each carrier in a random order steps by epsilon (or by a
+        half, a quarter of it) along d n_z / d x_i (:meth:`tilt_gradient`), and the step is
+        taken only if it raises n_z and the configuration passes every check of
+        :meth:`violation` (collisions, Phi, the floor) with the tilt bound at the current
+        n_z, the rods and the rigidity kept by the constraint model (a free rod pushed to L
+        takes over). So the tilt never increases; the descent stops at ``tilt``.
+
+        Parameters
+        ----------
+        start : CState
+            Any configuration on G (it may tilt beyond the bound; nothing else may fail).
+        rng : numpy.random.Generator
+            The carriers' order in each time-step.
+        tilt : float, optional
+            The tilt [rad] to level to (default half of ``max_tilt``: the road map's
+            way-points tilt by at most that, :class:`swarm_planner.cprm.SamplerConfig`).
+        max_rounds : int, optional
+            Time-steps at most (default the scenario's ``max_steps``).
+
+        Returns
+        -------
+        Arc
+            Successful when it ends admissible (:meth:`violation`) with the tilt at most
+            ``tilt``; else ``'blocked'`` (no carrier can raise n_z), ``'max_steps'`` or, for a
+            start that fails another check than the tilt, ``'invalid_start'``.
+        """
+        if self.violation(start, cos_tilt=self.tilt_bound(start)):
+            return Arc(False, 'invalid_start', [start])
+        cos_goal = math.cos(0.5 * self.limits.max_tilt if tilt is None else float(tilt))
+        limit = self.limits.max_steps if max_rounds is None else int(max_rounds)
+        states, events = [start], []
+        s, moves = start, 0
+
+        def done(state: CState) -> bool:
+            return state.rotation[2, 2] >= cos_goal and not self.violation(state)
+
+        for rnd in range(1, limit + 1):
+            moved = False
+            for i in rng.permutation(s.n_agents):
+                if done(s):
+                    return Arc(True, '', states, events, 0, rnd, moves, len(states) - 1)
+                g = self.tilt_gradient(s, int(i))
+                norm = float(np.hypot(g[0], g[1]))
+                if norm < 1e-12:
+                    continue
+                for fraction in (1.0, 0.5, 0.25):
+                    self._cos_tilt = float(s.rotation[2, 2])
+                    try:
+                        s2, _, grasped, released = self._try_move(
+                            s, int(i), fraction * self.eps * g / norm)
+                    finally:
+                        self._cos_tilt = None
+                    if s2 is not None and s2.rotation[2, 2] > s.rotation[2, 2]:
+                        break
+                else:
+                    continue
+                s, moved, moves = s2, True, moves + 1
+                states.append(s)
+                events += [Event(len(states) - 1, 'release', j) for j in released]
+                events += [Event(len(states) - 1, 'grasp', j) for j in grasped]
+            if done(s):
+                return Arc(True, '', states, events, 0, rnd, moves, len(states) - 1)
+            if not moved:
+                return Arc(False, 'blocked', states, events, 0, rnd, moves, len(states) - 1)
+        return Arc(False, 'max_steps', states, events, 0, limit, moves, len(states) - 1)
 
     def straight_arc(self, start: CState, target: CState, congruent: bool = True) -> Arc:
         """Connect like the baseline: every agent at once along the straight line, no crawling.

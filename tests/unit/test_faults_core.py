@@ -15,9 +15,11 @@ from swarm_agent.faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeov
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractError, Cylinder,
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
-from swarm_planner.cprm import goal_state, make_planner, start_state
+from swarm_planner.cprm import (goal_state, make_planner, Roadmap, RoadmapConfig,
+                                SamplerConfig, start_state, verify_path)
 from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError, fit_pose,
-                                    held_goal, plan_from_msg, plan_to_msg, reduce, replan_planner,
+                                    GOAL_FREE_EXTENSION, held_goal, level_and_plan,
+                                    plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
                                     without_agents)
 from swarm_planner.local_planner import sides
@@ -319,7 +321,8 @@ def test_a_failed_request_is_not_final_the_next_one_is_planned(oct8, order):
     statuses = [(record['requester'], record['status']) for record, _, _ in done]
     if order == 'arrival':
         assert statuses == [(0, 'failed'), (5, 'published')]
-        assert 'not admissible (tilt)' in done[0][0]['error']
+        # Beyond the bound it is levelled first; this one's load also hits an agent.
+        assert 'could not be levelled (collision)' in done[0][0]['error']
     else:                                   # the least tilted belief first
         assert statuses == [(5, 'published')]
     record, live, waypoints = done[-1]
@@ -349,6 +352,86 @@ def test_a_swarm_that_loses_an_agent_in_process_still_reaches_the_goal(oct8):
     assert all(np.array_equal(x[2], run.truth[30][2]) for x in run.truth[30:])
 
 
+def check_levelling(planner, leg):
+    """Assert that a levelling leg is a valid path whose tilt never increases."""
+    states = leg.states
+    nz = np.array([s.rotation[2, 2] for s in states])
+    assert np.all(np.diff(nz) > 0.0)
+    for a, b in zip(states[:-1], states[1:]):
+        moved = np.linalg.norm(b.agents - a.agents, axis=1)
+        assert np.count_nonzero(moved > 1e-12) == 1 and moved.max() <= planner.eps + 1e-12
+        assert planner.violation(b, cos_tilt=a.rotation[2, 2]) == ''
+    v = verify_path(planner, states)
+    assert v['carriers_not_six'] == 0 and v['free_rod_violations'] == 0
+    assert v['rod_error_m'] < 1e-6 and v['rigidity_error_m'] < 1e-6
+    assert v['collisions'] == 0 and v['phi_violations'] == 0
+    assert planner.violation(states[-1]) == ''
+    assert np.degrees(np.arccos(nz[-1])) <= 0.5 * np.degrees(planner.limits.max_tilt) + 1e-9
+
+
+@pytest.mark.parametrize('agent', [4, 6])
+def test_a_start_beyond_the_tilt_bound_is_levelled_then_planned(oct8, agent):
+    # oct8free with fig4's 4 deg bound: a carrier dies at the deployment and the load, settled
+    # on the free rod, tilts 11-12 deg. The road map refuses such a start; it is levelled
+    # first (the tilt never rising, every configuration checked), and planned from there.
+    tight = replace(oct8, limits=replace(oct8.limits, max_tilt=np.deg2rad(4.0)))
+    planner, start = deployment(tight)
+    assert start.carrying[agent]
+    reduced, _, settled = reduce(tight, [agent], start.agents, start.pose())
+    small, _ = replan_planner(tight, reduced, settled)
+    assert small.violation(settled) == 'tilt'
+    assert np.degrees(np.arccos(settled.rotation[2, 2])) > 10.0
+    roadmap = Roadmap(small, reduced.field, 'crawl', config=RoadmapConfig(time_limit=30.0))
+    refused = roadmap.plan(settled, held_goal(small, reduced, settled),
+                           np.random.default_rng(0))
+    assert not refused.solved and 'not admissible (tilt)' in refused.reason
+    leg, result = level_and_plan(small, reduced, settled, np.random.default_rng(1), 30.0,
+                                 'cpu')
+    check_levelling(small, leg)
+    assert result.solved and result.path[0] is leg.states[-1]
+    v = verify_path(small, result.path)
+    assert v['tilt_violations'] == 0 and v['collisions'] == 0 and v['phi_violations'] == 0
+    assert v['carriers_not_six'] == 0 and v['free_rod_violations'] == 0
+    assert v['rod_error_m'] < 1e-6 and v['rigidity_error_m'] < 1e-6
+    assert v['multi_agent_moves'] == 0 and v['max_step_m'] <= small.eps + 1e-12
+    # Every way-point keeps each agent on its side of its rod, as at the start.
+    assert all(np.array_equal(sides(w), sides(settled)) for w in result.waypoints)
+    # The re-plan the agents get starts where they stand (the tilted start).
+    request = ReplanRequest(0, (agent,), Configuration.from_pose(
+        tight.platform, start.pose(), start.agents))
+    replanner = Replanner(tight, seed=0, time_limit=30.0)
+    replanner.request(request)
+    [(record, live, waypoints)] = replanner.run()
+    assert record['status'] == 'published', record
+    assert record['levelled']['from_deg'] > 10.0 and record['levelled']['to_deg'] <= 2.0
+    first = waypoints.configurations[0]
+    np.testing.assert_allclose(first.agents, settled.agents, atol=1e-9)
+    np.testing.assert_allclose(first.nodes, settled.nodes, atol=1e-9)
+
+
+def test_the_sampler_keeps_the_sides_it_is_given(oct8):
+    planner, start = deployment(oct8)
+    alternating = Roadmap(planner, oct8.field)
+    drawn = [alternating.sample(np.random.default_rng(k)) for k in range(5)]
+    assert all(np.array_equal(sides(s), (-1) ** np.arange(8)) for s in drawn)
+    wanted = (1, -1, -1, 1, -1, 1, -1, 1)
+    kept = Roadmap(planner, oct8.field, sampler=SamplerConfig(sides=wanted))
+    drawn = [kept.sample(np.random.default_rng(k)) for k in range(5)]
+    assert all(np.array_equal(sides(s), wanted) for s in drawn)
+    with pytest.raises(ValueError):
+        Roadmap(planner, oct8.field, sampler=SamplerConfig(sides=(1, 0) * 4)).sample(
+            np.random.default_rng(0))
+
+
+def test_the_replans_goal_has_its_free_rods_within_a_step_of_L(oct8):
+    planner, start = deployment(oct8)
+    goal = held_goal(planner, oct8, start)
+    free = goal.rod_lengths[~goal.carrying]
+    L, dL = oct8.platform.rod_length, oct8.platform.rod_slack
+    np.testing.assert_allclose(free, L + GOAL_FREE_EXTENSION * dL, atol=1e-9)
+    assert np.all(free - L <= oct8.limits.step)
+
+
 class Unanswered(Replanner):
     """A planner that takes the requests and never plans (the test is about the agents)."""
 
@@ -376,6 +459,23 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
     reduced, planner, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
     assert planner.violation(start) == ''
     assert np.degrees(np.arccos(start.rotation[2, 2])) < 4.0
+    # The starts beyond the bound are levelled (those that pass every other check: two
+    # settle where Phi >= Phi_0, which levelling does not mend).
+    levelled = 0
+    for request in [first] + [r for q in replanner._untried.values() for r in q]:
+        c = request.configuration
+        reduced, _, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
+        small, _ = replan_planner(fig4, reduced, start)
+        if small.violation(start) != 'tilt':
+            continue
+        leg = small.level(start, np.random.default_rng(request.requester))
+        if small.violation(start, cos_tilt=small.tilt_bound(start)):
+            assert leg.reason == 'invalid_start'
+            continue
+        assert leg.success, (request.requester, leg.reason)
+        check_levelling(small, leg)
+        levelled += 1
+    assert levelled == 4
 
 
 def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
