@@ -1,0 +1,180 @@
+"""The road map's growth step (``RoadmapConfig.batch``): a sweep, one run per process.
+
+Swarm-CPRM's road map adds ``batch`` way-points whenever no candidate path is left, so the
+vertex count it reports has a floor of 2 + batch and moves in steps of ``batch``; with
+``batch = 1`` the count is what a query needed. This runs one (planner, batch, seed) of
+:func:`swarm_planner.planning_benchmark.run_one` per call (so that every run can be wrapped
+on a shared machine) and merges the records into one JSON with a summary per (planner,
+batch)::
+
+    python bench/bench_planning_batch.py run --planner cprm --batch 1 --seed 0 --out DIR
+    python bench/bench_planning_batch.py merge DIR --json docs/figures/planning_batch_fig5.json
+
+Each record holds, beside the benchmark's own (solved, wall and CPU time, vertices, arcs,
+way-points, path length, the path's checks), the commit, the load average before and after
+the run and the time it started.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from swarm_planner.planning_benchmark import run_one, summarise
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The code and data a run depends on (a colleague's edit elsewhere does not change it).
+PLANNER_FILES = tuple(f'swarm_planner/swarm_planner/{m}.py' for m in (
+    'collision', 'cspace', 'local_planner', 'cprm', 'inflation', 'planning_benchmark',
+    'plan_cli')) + ('swarm_msgs_py', 'swarm_sim/swarm_sim/scenarios/fig5.yaml')
+
+
+def commit() -> str:
+    """Return HEAD (short), with "+dirty" if the planner code a run uses differs from it."""
+    head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
+                          capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(['git', 'status', '--porcelain', '--', *PLANNER_FILES], cwd=ROOT,
+                           check=True, capture_output=True, text=True).stdout.strip()
+    return head + ('+dirty' if dirty else '')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one (planner, batch, seed) and write its record to ``args.out``."""
+    load0 = os.getloadavg()
+    started = time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())
+    rec = run_one(args.scenario, args.planner, args.seed, args.time_limit, args.clock,
+                  batch=args.batch)
+    rec.update(clock=args.clock, time_limit=args.time_limit, commit=commit(),
+               started_utc=started, loadavg_before=list(load0),
+               loadavg_after=list(os.getloadavg()))
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f'{args.scenario}_{args.planner}_b{args.batch}_s{args.seed}.json'
+    path.write_text(json.dumps(rec) + '\n', encoding='utf-8')
+    print(f"{args.planner} batch {args.batch} seed {args.seed}: solved {rec['solved']}, "
+          f"{rec['vertices']} vertices, {rec['arcs']} arcs, {rec['cpu_s']:.1f} s CPU, "
+          f"{rec['planning_s']:.1f} s wall")
+    return 0
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+def summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Return one row per (planner, batch): success, and medians over all and over solved.
+
+    Over all runs a failure counts its full time (it stopped on the limit or on a full road
+    map); vertices, arcs and way-points are also given over the solved runs only.
+    """
+    rows = []
+    for planner, batch in sorted({(r['planner'], r['batch']) for r in records}):
+        runs = [r for r in records if r['planner'] == planner and r['batch'] == batch]
+        ok = [r for r in runs if r['solved']]
+        row: dict[str, Any] = {
+            'planner': planner, 'batch': batch, 'runs': len(runs), 'solved': len(ok),
+            'seeds_failed': sorted(r['seed'] for r in runs if not r['solved']),
+            'median_cpu_s': _median([r['cpu_s'] for r in runs]),
+            'p90_cpu_s': float(np.percentile([r['cpu_s'] for r in runs], 90)),
+            'median_wall_s': _median([r['planning_s'] for r in runs]),
+            'median_vertices': _median([r['vertices'] for r in runs]),
+            'median_arcs': _median([r['arcs'] for r in runs]),
+            'median_cpu_s_solved': _median([r['cpu_s'] for r in ok]),
+            'median_vertices_solved': _median([r['vertices'] for r in ok]),
+            'min_vertices_solved': min((r['vertices'] for r in ok), default=None),
+            'max_vertices_solved': max((r['vertices'] for r in ok), default=None),
+            'median_arcs_solved': _median([r['arcs'] for r in ok]),
+            'median_arcs_ok_solved': _median([r['arcs_ok'] for r in ok]),
+            'median_waypoints': _median([r['waypoints'] for r in ok]),
+            'median_path_length': _median([r['path_length'] for r in ok]),
+            'violations': sum(c['carriers_not_six'] + c['free_rod_violations']
+                              + c['collisions'] + c['tilt_violations'] + c['phi_violations']
+                              + (0 if planner == 'prm' else c['multi_agent_moves'])
+                              for c in (r['checks'] for r in ok)),
+            'loadavg_1min': [min(r['loadavg_before'][0] for r in runs),
+                             max(r['loadavg_after'][0] for r in runs)],
+            'commits': sorted({r['commit'] for r in runs}),
+        }
+        rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """Return the summary as a Markdown table."""
+    def f(v: float | None, fmt: str = '.1f') -> str:
+        return '-' if v is None else format(v, fmt)
+
+    lines = ['| planner | batch | solved | CPU median / p90 [s], all | CPU median, solved '
+             '| wall median [s] | vertices, solved: median (range) | vertices, all '
+             '| arcs tried / ok, solved | way-points | path length [m in C] |',
+             '|' + ' --- |' * 11]
+    for r in rows:
+        lines.append(
+            f"| {r['planner']} | {r['batch']} | {r['solved']}/{r['runs']} | "
+            f"{f(r['median_cpu_s'])} / {f(r['p90_cpu_s'])} | {f(r['median_cpu_s_solved'])} | "
+            f"{f(r['median_wall_s'])} | {f(r['median_vertices_solved'], '.0f')} "
+            f"({r['min_vertices_solved']}-{r['max_vertices_solved']}) | "
+            f"{f(r['median_vertices'], '.0f')} | {f(r['median_arcs_solved'], '.0f')} / "
+            f"{f(r['median_arcs_ok_solved'], '.0f')} | {f(r['median_waypoints'], '.0f')} | "
+            f"{f(r['median_path_length'])} |")
+    return '\n'.join(lines)
+
+
+def merge(args: argparse.Namespace) -> int:
+    """Merge the records of ``args.dir`` into one JSON; print the summary table."""
+    records = [json.loads(p.read_text(encoding='utf-8'))
+               for p in sorted(args.dir.glob('*.json'))]
+    if not records:
+        print(f'bench_planning_batch: no records in {args.dir}', file=sys.stderr)
+        return 2
+    records.sort(key=lambda r: (r['planner'], r['batch'], r['seed']))
+    rows = summary(records)
+    print(markdown(rows))
+    # The benchmark's own summary too (a failure counted at least at its limit), per batch.
+    bench_rows = []
+    for batch in sorted({r['batch'] for r in records}):
+        runs = [r for r in records if r['batch'] == batch]
+        for row in summarise(runs, max(r['time_limit'] for r in runs)):
+            bench_rows.append({'batch': batch, **row})
+    if args.json is not None:
+        args.json.write_text(json.dumps({'summary': rows, 'benchmark_summary': bench_rows,
+                                         'runs': records}, indent=1) + '\n',
+                             encoding='utf-8')
+    return 0
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', required=True)
+    one = sub.add_parser('run', help='one (planner, batch, seed)')
+    one.add_argument('--scenario', default='fig5')
+    one.add_argument('--planner', choices=('cprm', 'prm'), required=True)
+    one.add_argument('--batch', type=int, required=True)
+    one.add_argument('--seed', type=int, required=True)
+    one.add_argument('--time-limit', type=float, default=60.0)
+    one.add_argument('--clock', choices=('wall', 'cpu'), default='cpu')
+    one.add_argument('--out', type=Path, required=True, help='directory of the records')
+    both = sub.add_parser('merge', help='merge the records of a directory')
+    both.add_argument('dir', type=Path)
+    both.add_argument('--json', type=Path)
+    args = parser.parse_args(argv)
+    if args.command == 'run' and (args.batch < 1 or not args.time_limit > 0.0):
+        parser.error('--batch must be at least 1 and --time-limit positive')
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one record or merge them."""
+    args = parse_args(argv)
+    return run(args) if args.command == 'run' else merge(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
