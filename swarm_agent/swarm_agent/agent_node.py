@@ -66,6 +66,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt64
 
 from swarm_msgs_py import convert, topics
+from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import (AgentEstimate, Bearings, ContractError, PlanarStep,
                                  STEP_PERIOD_NS)
@@ -483,7 +484,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = AgentNode()
-        rclpy.spin(node)
+        rclpy.spin(node, executor=DirectExecutor())
     except (ScenarioError, ValueError) as err:
         print(f'agent: {err}', file=sys.stderr)
         raise SystemExit(2) from None

@@ -25,12 +25,13 @@ import time
 from typing import List, Optional
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from swarm_msgs_py.bag import BagError
+from swarm_msgs_py.executor import DirectExecutor
 
 from .recorder import Recorder
 
@@ -65,7 +66,7 @@ def main(args: Optional[List[str]] = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     node = None
     recorder = None
-    executor = SingleThreadedExecutor()
+    executor = DirectExecutor()
     status = 0
     try:
         node = Node('record')

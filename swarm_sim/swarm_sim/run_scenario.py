@@ -46,7 +46,6 @@ from typing import NoReturn
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
@@ -56,6 +55,7 @@ from tqdm import tqdm
 from swarm_agent.agent_node import LIVENESS_TIMEOUT
 from swarm_agent.core import DEFAULT_ESTIMATOR, ESTIMATORS
 from swarm_msgs_py import topics
+from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import ScenarioError
 from swarm_msgs_py.types import STEP_PERIOD_NS
 from swarm_planner.planner_node import load_plan_file
@@ -256,7 +256,7 @@ def run(args: argparse.Namespace) -> dict:
     context = Context()
     rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = Node('run_scenario', context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = DirectExecutor(context=context)
     executor.add_node(node)
     recorder = Recorder(node, out / 'bag', compression='zstd')
     clock = {'ns': 0}

@@ -5,18 +5,25 @@
 
 Each time-step k (stamped t_k = k * STEP_PERIOD_NS):
 
-1. publishes ``/clock`` = t_k, the truth (``/truth/agents``, ``/truth/load``, markers) and,
-   to every agent, its N-1 bearings Z_i(k) (Eq. 2) (at step 0 also a zero odometry step);
+1. publishes ``/clock`` = t_k and, to every agent, its N-1 bearings Z_i(k) (Eq. 2) (at step
+   0 also a zero odometry step);
 2. draws the random turn order (Sec. VII) and gives each agent its turn in that order
-   (``/agent_<i>/turn`` = t_k); it waits for that agent's ``cmd_step`` stamped t_k, lets
-   the agent's rod go first if the command says so (its ``release`` flag: the load settles
-   on the other rods, :meth:`swarm_sim.world.SimWorld.release`), applies the step with
-   process noise, blocking a step that collides, moves the 6-PPSS load with its own
-   kinematics (Sec. IV), and sends the agent its odometry step d_i (Eq. 1, the step as
-   applied) stamped t_{k+1}, before the next agent's turn (the protocol is
-   :mod:`swarm_agent.sync`'s);
+   (``/agent_<i>/turn`` = t_k), publishing the truth (``/truth/agents``, ``/truth/load``,
+   markers) once the first turn is out; it waits for that agent's ``cmd_step`` stamped t_k,
+   gives the next agent its turn (Algorithm 1: every agent decides from the estimates of
+   t_k, so the next decision does not wait for this move's physics), lets the agent's rod go
+   first if the command says so (its ``release`` flag: the load settles on the other rods,
+   :meth:`swarm_sim.world.SimWorld.release`), applies the step with process noise, blocking
+   a step that collides, moves the 6-PPSS load with its own kinematics (Sec. IV), and sends
+   the agent its odometry step d_i (Eq. 1, the step as applied) stamped t_{k+1} (the
+   protocol is :mod:`swarm_agent.sync`'s; the moves are applied in the turn order);
 3. ends the run when the load is at the goal within tolerance, or at the step limit, writes
    its result (``result_path``) and exits.
+
+The result reports the turn latency (``turn_latency_ms``): from publishing a turn to the
+command's arrival in this process's middleware (the receive stamp of its message info, on
+the system clock); and the round trip to the command's callback (``turn_round_trip_ms``),
+which also holds the time the command waited while this node applied the previous move.
 
 Faults (issue 7). An agent that has answered a turn before and does not answer its turn
 within ``turn_timeout`` seconds of wall time (a steady timer; before its first answer it may
@@ -60,6 +67,7 @@ from visualization_msgs.msg import MarkerArray
 
 from swarm_agent.faults import Dropper
 from swarm_msgs_py import convert, markers, topics
+from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, PlanarStep, STEP_PERIOD_NS, WORLD_FRAME
 from swarm_planner.degraded import plan_from_msg, request_from_msg
@@ -153,7 +161,7 @@ class SimNode(Node):
         self.turn_pubs = [advertise(UInt64, topics.turn_topic(i),
                                     topics.COMMAND_QOS) for i in range(n)]
         self.cmd_subs = [subscribe(Vector3Stamped, topics.command_topic(i),
-                                   lambda msg, i=i: self._on_command(i, msg),
+                                   lambda msg, info, i=i: self._on_command(i, msg, info),
                                    topics.COMMAND_DURABLE_QOS) for i in range(n)]
         subscribe(Float64MultiArray, topics.REPLAN_REQUEST, self._on_replan_request,
                   topics.REPLAN_REQUEST_QOS)
@@ -162,9 +170,10 @@ class SimNode(Node):
 
         self.order: list[int] = []
         self.position = 0
-        self.turn_sent_ns = 0
+        self.turn_sent_ns = 0               # system clock, as the middleware's receive stamps
         self.turn_sent_wall = 0.0
-        self.turn_latency_ns: list[int] = []
+        self.turn_latency_ns: list[int] = []     # the turn out -> the command in the middleware
+        self.turn_round_trip_ns: list[int] = []  # the turn out -> the command's callback here
         self.turn_first: list[bool] = []    # whether that turn was the first of its step
         self.answered: set[int] = set()     # agents that answered a turn at least once
         self.rejected = 0
@@ -210,10 +219,14 @@ class SimNode(Node):
     # --- the time-step -----------------------------------------------------------------------
 
     def _begin_step(self) -> None:
+        """Time-step k: the clock, the bearings (Eq. 2), the first turn, then the truth.
+
+        The truth (for evaluation and recording only) goes out after the first turn is
+        given, so that its markers are not on the way of the step's first decision.
+        """
         w = self.world
         t = w.k * STEP_PERIOD_NS
         self.clock_pub.publish(ClockMsg(clock=convert.ns_to_stamp(t)))
-        self._publish_truth(t)
         if w.k == 0:
             for i in range(self.n):
                 self.odom_pubs[i].publish(convert.step_to_msg(PlanarStep(i, np.zeros(2), t)))
@@ -223,10 +236,11 @@ class SimNode(Node):
         self.order = w.turn_order()
         self.position = 0
         self._give_turn()
+        self._publish_truth(t)
 
     def _give_turn(self) -> None:
         i = self.order[self.position]
-        self.turn_sent_ns = time.perf_counter_ns()
+        self.turn_sent_ns = time.time_ns()
         self.turn_sent_wall = time.monotonic()
         self.turn_pubs[i].publish(UInt64(data=self.world.k * STEP_PERIOD_NS))
 
@@ -313,7 +327,7 @@ class SimNode(Node):
         if self.held and not self._hold():
             self._begin_step()
 
-    def _on_command(self, i: int, msg: Vector3Stamped) -> None:
+    def _on_command(self, i: int, msg: Vector3Stamped, info: dict) -> None:
         if self.done or not self.order or i != self.order[self.position]:
             return
         try:
@@ -324,15 +338,23 @@ class SimNode(Node):
             step = None
         if step is not None and step.stamp_ns != self.world.k * STEP_PERIOD_NS:
             return   # a stale command of an earlier step
-        self.turn_latency_ns.append(time.perf_counter_ns() - self.turn_sent_ns)
+        now = time.time_ns()
+        received = info.get('received_timestamp') or now
+        self.turn_latency_ns.append(min(received, now) - self.turn_sent_ns)
+        self.turn_round_trip_ns.append(now - self.turn_sent_ns)
         self.turn_first.append(self.position == 0)
         self.answered.add(i)
+        self.position += 1
+        if self.position < len(self.order):
+            # Algorithm 1: the next agent decides from the estimates of t_k, not from this
+            # move, so its turn goes out first and its decision overlaps the move's physics.
+            self._give_turn()
         odometry = (self.world.apply(i, None) if step is None
                     else self.world.apply(i, step.delta, step.release))
         t_next = (self.world.k + 1) * STEP_PERIOD_NS
         self.odom_pubs[i].publish(convert.step_to_msg(PlanarStep(i, odometry, t_next)))
-        self.position += 1
-        self._next_turn()
+        if self.position >= len(self.order):
+            self._next_turn()
 
     def _publish_truth(self, t: int) -> None:
         w = self.world
@@ -356,12 +378,15 @@ class SimNode(Node):
         self.clock_pub.publish(ClockMsg(clock=convert.ns_to_stamp(t)))
         self._publish_truth(t)
         lat = np.array(self.turn_latency_ns, dtype=float) / 1e6
+        first = np.array(self.turn_first, dtype=bool)
         result = {
             **self.world.summary(),
             'max_steps': self.max_steps,
             'sim_wall_s': time.monotonic() - self.started_wall,
             'turns': len(lat),
-            'turn_latency_ms': latency_percentiles(lat, np.array(self.turn_first, dtype=bool)),
+            'turn_latency_ms': latency_percentiles(lat, first),
+            'turn_round_trip_ms': latency_percentiles(
+                np.array(self.turn_round_trip_ns, dtype=float) / 1e6, first),
             'rejected_commands': self.rejected,
             'bearings_dropped': self.dropper.dropped,
             'replan_hold': self.replan_hold.as_dict(),
@@ -380,7 +405,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = SimNode()
-        rclpy.spin(node)
+        rclpy.spin(node, executor=DirectExecutor())
     except (ScenarioError, ValueError) as err:
         print(f'sim: {err}', file=sys.stderr)
         raise SystemExit(2) from None
