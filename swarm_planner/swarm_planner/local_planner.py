@@ -783,6 +783,13 @@ class LocalPlanner:
 
     # -- levelling a start beyond the tilt bound -------------------------------------------
 
+    #: The step lengths :meth:`level` tries, as fractions of epsilon.
+    LEVEL_FRACTIONS = tuple(0.5 ** k for k in range(7))
+    #: The directions :meth:`level` tries, turned from d n_z / d x_i [rad]: where the
+    #: gradient's own direction is refused (by the Phi bound, an obstacle), one that still
+    #: raises n_z to first order may not be.
+    LEVEL_TURNS = tuple(np.deg2rad(a) for a in (0, 30, -30, 60, -60, 85, -85))
+
     def tilt_gradient(self, state: CState, i: int) -> FloatArray:
         """Return d n_z / d x_i, shape (2,): how agent i's move changes the load's normal.
 
@@ -792,14 +799,47 @@ class LocalPlanner:
         nrm = state.rotation[:, 2]
         return np.array([0.0, 0.0, 0.0, nrm[1], -nrm[0], 0.0]) @ self._compliance(state, i)
 
+    def _level_step(self, s: CState, i: int
+                    ) -> tuple[CState, str, tuple[int, ...], tuple[int, ...]] | None:
+        """Return carrier i's admissible step that raises n_z most (:meth:`level`), or None.
+
+        The directions of :data:`LEVEL_TURNS` from d n_z / d x_i in turn, the first that has
+        an admissible step raising n_z; along it the best of :data:`LEVEL_FRACTIONS`.
+        """
+        g = self.tilt_gradient(s, i)
+        norm = float(np.hypot(g[0], g[1]))
+        if norm < 1e-12:
+            return None
+        g = g / norm
+        for turn in self.LEVEL_TURNS:
+            c, t = math.cos(turn), math.sin(turn)
+            d = np.array([c * g[0] - t * g[1], t * g[0] + c * g[1]])
+            best = None
+            for fraction in self.LEVEL_FRACTIONS:
+                self._cos_tilt = float(s.rotation[2, 2])
+                try:
+                    tried = self._try_move(s, i, fraction * self.eps * d)
+                finally:
+                    self._cos_tilt = None
+                if tried[0] is not None and tried[0].rotation[2, 2] > s.rotation[2, 2] and (
+                        best is None or tried[0].rotation[2, 2] > best[0].rotation[2, 2]):
+                    best = tried
+            if best is not None:
+                return best
+        return None
+
     def level(self, start: CState, rng: np.random.Generator, tilt: float | None = None,
               max_rounds: int | None = None) -> Arc:
         """Level the load from ``start``: a constrained descent of its tilt, one agent a step.
 
         A start tilted beyond ``max_tilt`` (the swarm settled on the agents left after a
         death, :mod:`swarm_planner.degraded`) is not admissible, and no road map leaves it.
-        Here, in every time-step, each carrier in a random order steps by epsilon (or by a
-        half, a quarter of it) along d n_z / d x_i (:meth:`tilt_gradient`), and the step is
+        Here, in every time-step, each carrier in a random order steps along d n_z / d x_i
+        (:meth:`tilt_gradient`), or turned from it (:data:`LEVEL_TURNS`) where that is
+        refused, by the one of :data:`LEVEL_FRACTIONS` of epsilon that raises n_z most (a
+        line search: near a singular configuration a step of epsilon turns the load by
+        several degrees, past level; fig4 without agent 2, seed 6: 1 cm of one carrier's move
+        changed the tilt by ~8 deg, and the gradient led onto the Phi bound), and the step is
         taken only if it raises n_z and the configuration passes every check of
         :meth:`violation` (collisions, Phi, the floor) with the tilt bound at the current
         n_z, the rods and the rigidity kept by the constraint model (a free rod pushed to L
@@ -839,21 +879,10 @@ class LocalPlanner:
             for i in rng.permutation(s.n_agents):
                 if done(s):
                     return Arc(True, '', states, events, 0, rnd, moves, len(states) - 1)
-                g = self.tilt_gradient(s, int(i))
-                norm = float(np.hypot(g[0], g[1]))
-                if norm < 1e-12:
+                best = self._level_step(s, int(i))
+                if best is None:
                     continue
-                for fraction in (1.0, 0.5, 0.25):
-                    self._cos_tilt = float(s.rotation[2, 2])
-                    try:
-                        s2, _, grasped, released = self._try_move(
-                            s, int(i), fraction * self.eps * g / norm)
-                    finally:
-                        self._cos_tilt = None
-                    if s2 is not None and s2.rotation[2, 2] > s.rotation[2, 2]:
-                        break
-                else:
-                    continue
+                s2, _, grasped, released = best
                 s, moved, moves = s2, True, moves + 1
                 states.append(s)
                 events += [Event(len(states) - 1, 'release', j) for j in released]

@@ -478,6 +478,26 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
     assert levelled == 4
 
 
+def test_the_settled_starts_are_levelled_also_along_the_phi_bound():
+    # fig4, seed 6, agent 2 dies carrying at step 40: all seven settled starts tilt 5.9-9.1
+    # deg. Along d n_z / d x_i alone the descent ran onto the Phi bound at ~4 deg in six of
+    # them ('blocked'); turned from it, it goes on along the bound to 2 deg.
+    fig4 = scenarios.load('fig4')
+    plan = load_plan_file(DATA / 'fig4_plan.json', 8)
+    replanner = Unanswered(fig4, 6)
+    run_inprocess(fig4, plan, seed=6, max_steps=42, kills={2: 40}, replanner=replanner)
+    requests = [r for q in replanner._untried.values() for r in q]
+    assert len(requests) == 7
+    for request in requests:
+        c = request.configuration
+        reduced, _, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
+        small, _ = replan_planner(fig4, reduced, start)
+        assert small.violation(start) == 'tilt'
+        leg = small.level(start, np.random.default_rng(0))
+        assert leg.success, (request.requester, leg.reason)
+        check_levelling(small, leg)
+
+
 def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
     planner, start = deployment(oct8)
     x = start.agents.copy()
