@@ -6,7 +6,7 @@ import pytest
 from swarm_agent.localization.bearing_model import (MIN_DISTANCE, bearing_jacobian,
                                                     predicted_bearing)
 from swarm_agent.localization.kalman import (cholesky_update, forward_substitution,
-                                             information_update, joseph_update)
+                                             information_update, joseph_update, lower_inverse)
 from swarm_agent.localization.paper import PaperEKF, inflated_sigma, lambda_max
 from swarm_msgs_py.types import NoiseSpec
 
@@ -93,6 +93,22 @@ def test_forward_substitution_equals_a_general_solve():
                                np.linalg.solve(L[0, 0], B[:, 0]), rtol=1e-12, atol=1e-12)
     with pytest.raises(ValueError, match='shape'):
         forward_substitution(L, B[..., :5, :])
+
+
+def test_lower_inverse_is_the_inverse_and_lower_triangular():
+    rng = np.random.default_rng(8)
+    L = np.linalg.cholesky(random_spd(rng, (5, 2), 9))
+    Li = lower_inverse(L)
+    assert Li.flags.c_contiguous and Li.shape == L.shape
+    np.testing.assert_allclose(Li @ L, np.broadcast_to(np.eye(9), L.shape), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(np.triu(Li, 1), 0.0)
+    # The same arithmetic as the general forward substitution with B = I, and a single matrix.
+    np.testing.assert_allclose(Li, forward_substitution(L, np.broadcast_to(np.eye(9), L.shape)),
+                               rtol=1e-14, atol=0)
+    np.testing.assert_allclose(lower_inverse(L[1, 0]), np.linalg.inv(L[1, 0]), rtol=1e-12,
+                               atol=1e-12)
+    with pytest.raises(ValueError, match='square'):
+        lower_inverse(L[..., :5, :])
 
 
 @pytest.mark.parametrize('factor', ['cholesky', 'lu fallback'])

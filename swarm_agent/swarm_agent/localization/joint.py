@@ -49,9 +49,9 @@ The protocol of one time-step k, for every agent (the same order in the study an
    is their uninformed start) with its covariance.
 
 Numerics: the bearing update is the Joseph product's value at the optimal gain, through the
-Cholesky factor of S (:func:`~.kalman.cholesky_update`), with P H^T and S formed from the sparse
-H; the report's covariance is a Cholesky factor's square (PSD by construction); P stays
-symmetric. Pairs closer than ``MIN_DISTANCE`` are skipped (no NaN for coincident agents);
+Cholesky factor of S (:func:`~.kalman.cholesky_update`), with H P one product per filter (H
+a buffer whose zeros stay) and S formed from H's structure; the report's covariance is a
+Cholesky factor's square (PSD by construction); P stays symmetric. Pairs closer than ``MIN_DISTANCE`` are skipped (no NaN for coincident agents);
 collinear agents only leave some directions unobserved.
 
 The filter is batched: every array carries a leading batch shape, one element per (run, agent)
@@ -75,6 +75,9 @@ from .kalman import cholesky_update, symmetrize
 
 #: Variance [m^2] standing in for "no measurement" where a block must stay invertible.
 _NO_INFO = 1.0
+#: The fusion's peers' noise is at least _RY_FLOOR I [m^2], so nu^T Ry^-1 nu <= |nu|^2 / _RY_FLOOR.
+_RY_FLOOR = 1e-12
+_C_BOUND = 2.0 / _RY_FLOOR
 
 
 @dataclass
@@ -105,6 +108,11 @@ def _finite(x: NDArray[np.float64], P: NDArray[np.float64]) -> NDArray[np.bool_]
     """Return where positions x (..., 2) and covariances P (..., 2, 2) are all finite."""
     return np.isfinite(x[..., 0] + x[..., 1] + P[..., 0, 0] + P[..., 0, 1] + P[..., 1, 0]
                        + P[..., 1, 1])
+
+
+def _diagonal(A: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return a writeable view of the diagonals of a stack of square matrices A (..., n, n)."""
+    return np.einsum('...ii->...i', A)
 
 
 def ray_prior(anchor: NDArray[np.float64], bearing: NDArray[np.float64],
@@ -242,10 +250,6 @@ class JointEKF:
         # The bearing rows of the update: the peers' slots, then the anchor (index S of the
         # positions it is measured against).
         self._rows = np.arange(S - 1) if anchor is None else np.append(np.arange(S - 1), S)
-        # Where the peers' 2 x 2 blocks lie in the fusion's matrix (row, column indices).
-        blk = 2 * np.arange(S - 1)[:, None, None] + np.zeros((1, 2, 2), dtype=int)
-        self._peer_rc = ((blk + np.arange(2)[None, :, None]).reshape(-1),
-                         (blk + np.arange(2)[None, None, :]).reshape(-1))
         x0 = np.broadcast_to(np.asarray(x0, dtype=float), self.batch_shape + (2,)).reshape(M, 2)
         P0 = np.broadcast_to(np.asarray(P0, dtype=float),
                              self.batch_shape + (2, 2)).reshape(M, 2, 2)
@@ -253,13 +257,18 @@ class JointEKF:
         self.X[:, -1] = x0
         self.P = np.zeros((M, 2 * S, 2 * S))
         self._Z = np.empty((M, 2 * S + 1, 2 * S + 1))
+        self._H = np.zeros((M, self._rows.size, 2 * S))   # the bearings' Jacobian, a buffer
+        # A view of the peers' 2 x 2 diagonal blocks of the fusion's matrix, (M, S-1, 2, 2).
+        zs = self._Z.strides
+        self._Z_blocks = np.lib.stride_tricks.as_strided(
+            self._Z, (M, S - 1, 2, 2), (zs[0], 2 * (zs[1] + zs[2]), zs[1], zs[2]))
         self._set_block(self.own, P0, np.ones(M, dtype=bool))
         # What the agent reports (its own position) and what it shares now.
         self.report_x, self.report_P = x0.copy(), P0.copy()
         self.shared_x, self.shared_P = x0.copy(), P0.copy()
         # The peers' priors used at the last update (the reference while following).
         self._last_x = np.full((M, S, 2), np.nan)
-        self._last_P = np.full((M, S, 2, 2), np.nan)
+        self._last_tr = np.full((M, S), np.nan)                 # the trace of their covariance
         self._is_own = self.members == self.ids[:, None]
         self._known = self._is_own.copy()                  # states already in X^i
         self.step = 0
@@ -311,7 +320,6 @@ class JointEKF:
             The shared estimates, each of shape B + (N, ...), indexed by agent id.
         """
         N, M = self.n_agents, self._m.size
-        S = self.members.shape[1]
         sv2 = self.noise.sigma_v ** 2
         z_all = np.asarray(bearings, dtype=float).reshape(M, N)
         y_all = np.asarray(peers.position, dtype=float).reshape(M, N, 2)
@@ -324,36 +332,44 @@ class JointEKF:
 
         # (a) peers move with the change of their shared estimates.
         following = self.step <= self.follow_steps
-        ref_x, ref_P = self._last_x, self._last_P
+        # The reference: a position and the trace of its covariance (all the noise needs).
+        ref_x, ref_t = self._last_x, self._last_tr
         if not following and peers.previous_position is not None:
             px = self._gather(np.asarray(peers.previous_position, dtype=float).reshape(M, N, 2))
             pP = self._gather(np.asarray(peers.previous_covariance,
                                          dtype=float).reshape(M, N, 2, 2))
             have = _finite(px, pP)
+            pt = pP[..., 0, 0] + pP[..., 1, 1]
             beta = self.follow_fraction
             if beta > 0.0:
                 # Where the last prior is unknown the reference stays the posterior.
-                known_prior = _finite(ref_x, ref_P)
-                px = np.where(known_prior[..., None], (1.0 - beta) * px
-                              + beta * np.nan_to_num(ref_x), px)
-                pP = np.where(known_prior[..., None, None], (1.0 - beta) * pP
-                              + beta * np.nan_to_num(ref_P), pP)
-            ref_x = np.where(have[..., None], px, ref_x)
-            ref_P = np.where(have[..., None, None], pP, ref_P)
-        moving = valid & self._known & _finite(ref_x, ref_P)
-        self.X += np.where(moving[..., None], y - np.nan_to_num(ref_x), 0.0)
+                known_prior = np.isfinite(ref_x[..., 0] + ref_x[..., 1] + ref_t)
+                if np.all(known_prior):
+                    px, pt = (1.0 - beta) * px + beta * ref_x, (1.0 - beta) * pt + beta * ref_t
+                else:
+                    px = np.where(known_prior[..., None], (1.0 - beta) * px
+                                  + beta * np.nan_to_num(ref_x), px)
+                    pt = np.where(known_prior, (1.0 - beta) * pt + beta * np.nan_to_num(ref_t),
+                                  pt)
+            if np.all(have):
+                ref_x, ref_t = px, pt
+            else:
+                ref_x = np.where(have[..., None], px, ref_x)
+                ref_t = np.where(have, pt, ref_t)
+        moving = valid & self._known & np.isfinite(ref_x[..., 0] + ref_x[..., 1] + ref_t)
+        # (NaN where not moving, and there replaced.)
+        self.X += np.where(moving[..., None], y - ref_x, 0.0)
         # Known peers without a new estimate (or without a reference) move blind: a step of
         # unknown direction.
         blind = self._known & ~self._is_own & ~moving
         # Isotropic process noise per peer: sigma_v^2 plus the part of the estimate's change
         # that its covariance says was a correction (zero once the reference is the posterior).
-        ref_P = np.nan_to_num(ref_P)
-        change = 0.5 * (ref_P[..., 0, 0] + ref_P[..., 1, 1] - By[..., 0, 0] - By[..., 1, 1]) + sv2
+        tr_By = By[..., 0, 0] + By[..., 1, 1]
+        change = 0.5 * (ref_t - tr_By) + sv2
         q = np.where(moving, np.maximum(change, 0.0)
                      + sv2 + (self.follow_noise if following else 0.0), 0.0)
         q = q + blind * 0.5 * (0.01 + 3.0 * self.noise.sigma_v) ** 2
-        diag = np.arange(2 * S)
-        self.P[:, diag, diag] += np.repeat(q, 2, axis=1)
+        _diagonal(self.P)[...] += np.repeat(q, 2, axis=1)
         # Peers enter X^i from their second shared estimate on (the first is their
         # uninformed start, before they saw a bearing), uncorrelated, with their covariance.
         new = valid & ~self._known & (self.step >= 2)
@@ -363,7 +379,7 @@ class JointEKF:
                 self._set_block(np.full(M, s), By[:, s], new[:, s])
             self._known |= new
         self._last_x = np.where(valid[..., None], y, self._last_x)
-        self._last_P = np.where(valid[..., None, None], By, self._last_P)
+        self._last_tr = np.where(valid, tr_By, self._last_tr)
 
         # (b) the anchor, a landmark at its shared position; at first sight of it, the own
         # position goes on its ray.
@@ -403,21 +419,24 @@ class JointEKF:
 
         Row r < S - 1 is the bearing of the peer in slot r, the last row (with an anchor) the
         anchor's. The Jacobian is sparse: row r is g_r at the own slot and -g_r at slot r (the
-        anchor's row only the former), so P H^T and S = H P H^T + R are formed from P's own
-        rows and the peers' diagonal blocks instead of by dense products.
+        anchor's row only the former). H P is one product with H written into a buffer whose
+        other entries stay zero (one BLAS call per filter: faster than gathering P's own rows
+        and the peers' rows separately, 0.15 against 0.24 ms for 450 filters of 18 states);
+        S = H P H^T + R from H P and the structure of H.
         """
         M, S = self.X.shape[:2]
-        n, p = 2 * S, S - 1
-        P4 = self.P.reshape(M, S, 2, n)
-        HP = g @ P4[:, -1]                                    # (M, b, n): the own part ...
-        gp = g[:, :p, None, :]                                # (M, p, 1, 2)
-        HP[:, :p] -= (gp @ P4[:, :p])[:, :, 0]                # ... minus the peer's
-        Sb = HP[:, :, -2:] @ np.swapaxes(g, -1, -2)           # S = H (H P)^T, alike
+        p = S - 1
+        H, r = self._H, np.arange(p)
+        H[:, :, -2:] = g
+        H[:, r, 2 * r] = -g[:, :p, 0]
+        H[:, r, 2 * r + 1] = -g[:, :p, 1]
+        HP = H @ self.P                                       # (M, b, n)
+        Sb = HP[:, :, -2:] @ np.ascontiguousarray(np.swapaxes(g, -1, -2))  # S = H (H P)^T
         HP4 = HP[:, :, :-2].reshape(M, -1, p, 2)
         Sb[:, :, :p] -= HP4[..., 0] * g[:, None, :p, 0] + HP4[..., 1] * g[:, None, :p, 1]
-        b = np.arange(g.shape[1])
-        Sb[:, b, b] += self.noise.sigma_theta ** 2
-        x, P = cholesky_update(self.X.reshape(M, n), self.P, np.swapaxes(HP, -1, -2), Sb, nu)
+        _diagonal(Sb)[...] += self.noise.sigma_theta ** 2
+        x, P = cholesky_update(self.X.reshape(M, 2 * S), self.P, np.swapaxes(HP, -1, -2), Sb,
+                               nu)
         return x.reshape(M, S, 2), P
 
     def _fuse(self, y: NDArray[np.float64], By: NDArray[np.float64], fuse: NDArray[np.bool_]
@@ -433,21 +452,18 @@ class JointEKF:
 
         L_oo L_oo^T = P_oo - C A^-1 C^T (so the covariance is PSD by construction) and
         -L_oo l_o, with l_o the own part of the last row of L, is the gain times nu. The last
-        diagonal entry only has to make Z positive definite: c = 1 + 2 nu^T Ry^-1 nu is more
-        than nu^T (P_f|o + Ry)^-1 nu. Peers not fused get an identity block with no coupling.
+        diagonal entry c enters only L's last diagonal entry, so it only has to make Z positive
+        definite: c > nu^T (P_f|o + Ry)^-1 nu, which is at most nu^T Ry^-1 nu <= |nu|^2 / floor
+        (Ry >= floor I); c = 1 + 2 |nu|^2 / floor, without inverting Ry. Peers not fused get an
+        identity block with no coupling.
         """
         M, S = self.X.shape[:2]
         n, f = 2 * S, 2 * (S - 1)
         Z = self._Z                                           # a buffer: no page faults
         Z[:, :n, :n] = self.P
-        Ry = self.alpha * By[:, :-1] + 1e-12 * np.eye(2)                # (M, S-1, 2, 2)
-        rr, cc = self._peer_rc
-        Z[:, rr, cc] += Ry.reshape(M, -1)
+        Ry = self.alpha * By[:, :-1] + _RY_FLOOR * np.eye(2)            # (M, S-1, 2, 2)
+        self._Z_blocks += Ry
         nu = (y[:, :-1] - self.X[:, :-1]).reshape(M, f)
-        det = Ry[..., 0, 0] * Ry[..., 1, 1] - Ry[..., 0, 1] * Ry[..., 1, 0]
-        nu2 = nu.reshape(M, S - 1, 2)
-        q = (Ry[..., 1, 1] * nu2[..., 0] ** 2 + Ry[..., 0, 0] * nu2[..., 1] ** 2
-             - (Ry[..., 0, 1] + Ry[..., 1, 0]) * nu2[..., 0] * nu2[..., 1]) / det
         fp = fuse[:, :-1]
         if not np.all(fp):
             w = np.repeat(fp, 2, axis=1).astype(float)                   # (M, f)
@@ -456,12 +472,11 @@ class JointEKF:
             i = np.arange(f)
             Z[:, i, i] += _NO_INFO * (1.0 - w)
             nu = nu * w
-            q = np.where(fp, q, 0.0)
         Z[:, :f, n] = nu
         Z[:, n, :f] = nu
         Z[:, f:n, n] = 0.0
         Z[:, n, f:n] = 0.0
-        Z[:, n, n] = 1.0 + 2.0 * q.sum(axis=1)
+        Z[:, n, n] = 1.0 + _C_BOUND * np.einsum('mf,mf->m', nu, nu)
         xo = self.X[:, -1]
         try:
             L = np.linalg.cholesky(Z)

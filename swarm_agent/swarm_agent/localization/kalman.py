@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ['cholesky_update', 'forward_substitution', 'information_update', 'joseph_update',
-           'symmetrize']
+           'lower_inverse', 'symmetrize']
 
 
 def symmetrize(P: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -82,10 +82,12 @@ def cholesky_update(x: NDArray[np.float64], P: NDArray[np.float64], PHt: NDArray
     the value of the Joseph product (:func:`joseph_update`) at the optimal gain
     K = P H^T S^-1 (K S K^T = K H P = V V^T). For a caller that forms P H^T and S from the
     structure of a sparse H, and for batches of small matrices, where numpy's Cholesky and a
-    vectorised triangular inversion cost a third of its LU inverse. P+ is symmetric by
-    construction when P is; it is PSD to rounding, as the expanded Joseph product is (the
-    tests cross-check the two). A batch with an S that is not numerically positive definite
-    falls back to the LU inverse.
+    vectorised triangular inversion cost a third of its LU inverse. V V^T is one BLAS product
+    per matrix of two C-contiguous operands (entry (i, j) and (j, i) the same dot product; P+
+    is symmetric when P is, exactly with OpenBLAS at the filters' sizes, to rounding in
+    general: the tests check it); it is PSD to rounding, as the expanded Joseph product is
+    (the tests cross-check the two). A batch with an S that is not numerically positive
+    definite falls back to the LU inverse.
 
     Parameters
     ----------
@@ -100,18 +102,20 @@ def cholesky_update(x: NDArray[np.float64], P: NDArray[np.float64], PHt: NDArray
     -------
     x, P : the posterior mean (..., n) and covariance (..., n, n).
     """
-    m = S.shape[-1]
     try:
-        Li = forward_substitution(np.linalg.cholesky(S), np.broadcast_to(np.eye(m), S.shape))
+        Li = lower_inverse(np.linalg.cholesky(S))
     except np.linalg.LinAlgError:
         K = PHt @ np.linalg.inv(symmetrize(S))
         return (x + np.einsum('...nm,...m->...n', K, nu),
                 symmetrize(P - K @ np.swapaxes(PHt, -1, -2)))
-    V = PHt @ np.swapaxes(Li, -1, -2)
-    v = Li @ nu[..., None]
-    P_new = V @ np.swapaxes(V, -1, -2)
+    # numpy's matmul takes its fast BLAS path for operands contiguous in their last axis:
+    # V^T = L^-1 H P from H P (the transpose of the given P H^T, contiguous when the caller
+    # formed H P), V a contiguous copy (with transposed views the products took 1.7-3x longer).
+    Vt = Li @ np.swapaxes(PHt, -1, -2)
+    V = np.ascontiguousarray(np.swapaxes(Vt, -1, -2))
+    P_new = V @ Vt
     np.subtract(P, P_new, out=P_new)
-    return x + (V @ v)[..., 0], P_new
+    return x + (V @ (Li @ nu[..., None]))[..., 0], P_new
 
 
 def information_update(x: NDArray[np.float64], P: NDArray[np.float64],
@@ -174,3 +178,33 @@ def forward_substitution(L: NDArray[np.float64], B: NDArray[np.float64]) -> NDAr
         if i + 1 < m:
             X[i + 1:] -= Lt[i + 1:, i, None, :] * X[i]
     return np.moveaxis(X, -1, 0).reshape(batch + B.shape[-2:])
+
+
+def lower_inverse(L: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return L^-1 for lower-triangular L, batched over the leading axes (C-contiguous).
+
+    :func:`forward_substitution` with B = I, skipping the zeros: row i of L^-1 is non-zero only
+    in its first i + 1 columns, so each step updates only those (the same arithmetic on them).
+
+    Parameters
+    ----------
+    L : ndarray, shape (..., m, m)
+        Lower triangular with a non-zero diagonal (a Cholesky factor).
+
+    Returns
+    -------
+    ndarray, shape (..., m, m)
+    """
+    m = L.shape[-1]
+    if L.shape[-2] != m:
+        raise ValueError(f'L must be square, got {L.shape}')
+    batch = L.shape[:-2]
+    Lt = np.ascontiguousarray(np.moveaxis(L.reshape((-1, m, m)), 0, -1))   # (m, m, batch)
+    X = np.zeros_like(Lt)
+    d = np.arange(m)
+    X[d, d] = 1.0
+    for i in range(m):
+        X[i, :i + 1] /= Lt[i, i]
+        if i + 1 < m:
+            X[i + 1:, :i + 1] -= Lt[i + 1:, i, None, :] * X[i, :i + 1]
+    return np.ascontiguousarray(np.moveaxis(X, -1, 0)).reshape(batch + (m, m))
