@@ -51,8 +51,9 @@ The protocol of one time-step k, for every agent (the same order in the study an
 Numerics: the bearing update is the Joseph product's value at the optimal gain, through the
 Cholesky factor of S (:func:`~.kalman.cholesky_update`), with H P one product per filter (H
 a buffer whose zeros stay) and S formed from H's structure; the report's covariance is a
-Cholesky factor's square (PSD by construction); P stays symmetric. Pairs closer than ``MIN_DISTANCE`` are skipped (no NaN for coincident agents);
-collinear agents only leave some directions unobserved.
+Cholesky factor's square (PSD by construction); P stays symmetric. Pairs closer than
+``MIN_DISTANCE`` are skipped (no NaN for coincident agents); collinear agents only leave some
+directions unobserved.
 
 The filter is batched: every array carries a leading batch shape, one element per (run, agent)
 filter; ``agent_ids`` says which agent each element is. :class:`~.agent.AgentLocalizer` wraps a
