@@ -125,6 +125,7 @@ class AgentNode(Node):
                              f'{self.hold_when_lost}')
         self.lost_since: dict[int, int] = {}   # peer -> the step it was lost at
         self.unsent: list[list[float]] = []   # [step, x, y, Pxx, Pxy, Pyy] not shared
+        self.turn_ns: list[int] = []          # each turn: inputs complete -> command out
         drop = self.get_parameter('drop_probability').value
         if not 0.0 <= drop < 1.0:
             raise ValueError(f'parameter drop_probability: must be in [0, 1), got {drop}')
@@ -383,7 +384,9 @@ class AgentNode(Node):
             turn = self.sync.next_turn() if self.core.has_plan() else None
             if turn is not None:
                 stamp, peers = turn
+                tic = time.perf_counter_ns()
                 self.command_pub.publish(convert.step_to_msg(self._step(peers, stamp)))
+                self.turn_ns.append(time.perf_counter_ns() - tic)
                 continue
             return
 
@@ -451,6 +454,8 @@ class AgentNode(Node):
             'replanned': self.takeover is not None and self.takeover.has_plan(),
             'updates_skipped': self.sync.skipped,
             'unshared_estimates': self.unsent,
+            'turn_ms': {f'p{q}': float(np.percentile(self.turn_ns, q)) / 1e6 if self.turn_ns
+                        else None for q in (50, 99)},
             **dict(sorted(self.counts.items())),
         }
 
