@@ -9,6 +9,9 @@ Subscribes to its own measurements from the sim (``odom_step``, ``bearings``), i
 the planner for a plan without them (``/planner/replan_request``). It never reads the truth.
 All the work is in :class:`swarm_agent.core.AgentCore`, :class:`swarm_agent.sync.StepSync`
 and :mod:`swarm_agent.faults`; this node converts messages, validates them and calls them.
+The decision of a step is made as soon as its inputs are complete (the update of t_k done,
+no fault in play), before the turn comes, and the turn is answered with it; the result file
+reports the decisions' and the turns' durations (``decision_ms``, ``turn_ms``).
 ``estimator`` chooses the cooperative localization (:data:`swarm_agent.core.ESTIMATORS`).
 
 Faults (issue 7)
@@ -86,6 +89,12 @@ _SILENCE = re.compile(r'^(\d+)\+(\d+)$')
 _NUMBER = re.compile(r'[-+]?\d[\d.]*(e[-+]?\d+)?')
 
 
+def percentiles_ms(durations_ns: list[int]) -> dict[str, float | None]:
+    """Return p50 and p99 of durations given in ns, in ms (None when there are none)."""
+    return {f'p{q}': float(np.percentile(durations_ns, q)) / 1e6 if durations_ns else None
+            for q in (50, 99)}
+
+
 def rejection_cause(topic: str, err: ContractError) -> str:
     """Return the cause a rejection is counted under: topic, field and the kind of fault.
 
@@ -126,6 +135,8 @@ class AgentNode(Node):
         self.lost_since: dict[int, int] = {}   # peer -> the step it was lost at
         self.unsent: list[list[float]] = []   # [step, x, y, Pxx, Pxy, Pyy] not shared
         self.turn_ns: list[int] = []          # each turn: inputs complete -> command out
+        self.decide_ns: list[int] = []        # each decision (at the turn or before it)
+        self._early: tuple[int, dict, PlanarStep] | None = None   # (t_k, peers, command)
         drop = self.get_parameter('drop_probability').value
         if not 0.0 <= drop < 1.0:
             raise ValueError(f'parameter drop_probability: must be in [0, 1), got {drop}')
@@ -380,15 +391,46 @@ class AgentNode(Node):
                 self.core.update(bearings, {j: aged(e, bearings.stamp_ns, eps)
                                             for j, e in peers.items()
                                             if j not in self.sync.dead})
+                if self._may_decide_early():
+                    self._early = (bearings.stamp_ns, peers,
+                                   self._decide(peers, bearings.stamp_ns))
                 continue
             turn = self.sync.next_turn() if self.core.has_plan() else None
             if turn is not None:
                 stamp, peers = turn
                 tic = time.perf_counter_ns()
-                self.command_pub.publish(convert.step_to_msg(self._step(peers, stamp)))
+                early, self._early = self._early, None
+                if early is not None and early[0] == stamp:
+                    if early[1].keys() != peers.keys() or any(
+                            early[1][j] is not e for j, e in peers.items()):
+                        self.counts['early_decisions_stale'] += 1
+                    self.counts['early_decisions'] += 1
+                    command = early[2]
+                else:
+                    command = self._decide(peers, stamp)
+                self.command_pub.publish(convert.step_to_msg(command))
                 self.turn_ns.append(time.perf_counter_ns() - tic)
                 continue
             return
+
+    def _may_decide_early(self) -> bool:
+        """Tell whether this step's decision can be made now, before the turn comes.
+
+        Its inputs are complete once the update of t_k is done: the agent decides from the
+        peers' estimates of t_k and its own (Algorithm 1), and nothing that arrives before
+        its turn changes them while no fault is in play (no peer lost or dead, no silence,
+        a plan and no re-plan), so the decision is the same whenever it is made. Deciding
+        early takes it off the turn's path: the turn is then answered at once.
+        """
+        return (self.core.has_plan() and self.takeover is None and not self.stranded
+                and not self.lost_since and not self.sync.dead and self.silence is None
+                and len(self.sync.live) == self.n_agents - 1)
+
+    def _decide(self, peers: dict[int, AgentEstimate], stamp_ns: int) -> PlanarStep:
+        tic = time.perf_counter_ns()
+        command = self._step(peers, stamp_ns)
+        self.decide_ns.append(time.perf_counter_ns() - tic)
+        return command
 
     def _share(self, estimate: AgentEstimate) -> None:
         """Publish the prediction, unless the radio is cut off or the network loses it."""
@@ -454,8 +496,8 @@ class AgentNode(Node):
             'replanned': self.takeover is not None and self.takeover.has_plan(),
             'updates_skipped': self.sync.skipped,
             'unshared_estimates': self.unsent,
-            'turn_ms': {f'p{q}': float(np.percentile(self.turn_ns, q)) / 1e6 if self.turn_ns
-                        else None for q in (50, 99)},
+            'turn_ms': percentiles_ms(self.turn_ns),
+            'decision_ms': percentiles_ms(self.decide_ns),
             **dict(sorted(self.counts.items())),
         }
 

@@ -69,6 +69,12 @@ def test_live_run_equals_the_in_process_run(short6_run, short6, short6_plan):
     for k, (truth, shared) in enumerate(zip(reference.truth, reference.estimates)):
         np.testing.assert_array_equal(trace.truth[k], truth)
         np.testing.assert_array_equal(trace.estimates[k], shared)
+    # Without faults every agent decided each step before its turn came (the first step's
+    # perhaps at its turn, if the plan came after the first update), on the same inputs as
+    # at the turn (agent_node._may_decide_early): nothing went stale.
+    for result in report['agent_results'].values():
+        assert result['early_decisions'] >= report['steps'] - 1
+        assert result.get('early_decisions_stale', 0) == 0
 
 
 def test_agents_publish_only_estimates_and_commands(short6, short6_plan, node_processes,
