@@ -12,8 +12,9 @@ their CPU: profiled on fig5 (200 steps, one agent process), 48% of an agent's CP
 
 :class:`DirectExecutor` waits on the same entities with a cached ``rcl`` wait set (rebuilt only
 when the number of entities changes), takes what is ready and calls the callbacks directly.
-Measured here (one process, a node of 11 subscriptions, 7 services and a timer, one message
-at a time): about 23 us of CPU per message against 111 us with the single-threaded executor.
+Measured here (``bench/bench_executor.py``: one process, a node of 11 subscriptions, the
+parameter services and a timer, one message at a time): about 40 us of CPU per message
+against 108 us with the single-threaded executor.
 
 What it runs, per node: subscriptions (with or without the message info), timers, services
 (so the parameter services keep working) and guard conditions, in the order of rclpy's
@@ -35,7 +36,7 @@ import inspect
 from typing import Optional
 
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
@@ -130,10 +131,14 @@ class DirectExecutor(Executor):
             if srv.handle.pointer in services_ready:
                 self._run_service(srv)
 
-    def spin_once_until_future_complete(self, future, timeout_sec: Optional[float] = None
-                                        ) -> None:
-        """Run one wait's callbacks, waking when ``future`` is done (as rclpy's executors)."""
-        future.add_done_callback(lambda _: self.wake())
+    def spin_once_until_future_complete(self, future, timeout_sec=None) -> None:
+        """Run one wait's callbacks (for :meth:`spin_until_future_complete`).
+
+        :meth:`spin_until_future_complete` has already made ``future`` wake this executor,
+        and passes the time left as a ``TimeoutObject``.
+        """
+        if isinstance(timeout_sec, TimeoutObject):
+            timeout_sec = timeout_sec.timeout
         self.spin_once(timeout_sec)
 
     @staticmethod

@@ -11,6 +11,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.task import Future  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -71,6 +72,17 @@ def test_timers_fire_and_a_destroyed_one_does_not(node_and_executor):
     node.destroy_timer(doomed)
     spin_until(executor, lambda: len(ticks) >= 5)
     assert gone == []
+
+
+def test_spin_until_future_complete_returns_when_a_callback_completes_it(node_and_executor):
+    node, executor = node_and_executor
+    future = Future()
+    node.create_timer(0.05, lambda: None if future.done() else future.set_result(7))
+    executor.spin_until_future_complete(future, timeout_sec=10.0)
+    assert future.done() and future.result() == 7
+    late = Future()
+    executor.spin_until_future_complete(late, timeout_sec=0.2)   # nobody completes it
+    assert not late.done()
 
 
 def test_a_destroyed_subscription_is_no_longer_waited_on(node_and_executor):
