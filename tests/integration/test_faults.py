@@ -132,10 +132,12 @@ def test_with_six_agents_a_death_drops_the_load_and_ends_the_run(
 def test_a_silent_agent_is_lost_then_found_and_its_covariance_grows(
         short6, short6_plan, domain_id, tmp_path):
     silent, start, steps = 2, 6, 16
+    # A lost peer is waited for once, so the deadline costs the run about one second; a
+    # shorter one (0.3 s) expired genuine estimates on a loaded machine.
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(short6), '--seed', '3', '--plan',
                           str(short6_plan), '--fault', f'silence:{silent}@{start}+{steps}',
-                          '--liveness-timeout', '0.3', '--max-steps', '30')
+                          '--liveness-timeout', '1', '--max-steps', '30')
     report = read_report(out, result)
     assert report['reason'] in ('goal', 'step_limit') and report['steps'] > start + steps
     assert report['agents_lost'] == {} and report['agent_results_missing'] == []
