@@ -1,13 +1,16 @@
-"""The road map's growth step (``RoadmapConfig.batch``): a sweep, one run per process.
+"""The road map's growth step and candidate edges: a sweep, one run per process.
 
 Swarm-CPRM's road map adds ``batch`` way-points whenever no candidate path is left, so the
 vertex count it reports has a floor of 2 + batch and moves in steps of ``batch``; with
-``batch = 1`` the count is what a query needed. This runs one (planner, batch, seed) of
-:func:`swarm_planner.planning_benchmark.run_one` per call (so that every run can be wrapped
-on a shared machine) and merges the records into one JSON with a summary per (planner,
-batch)::
+``batch = 1`` the count is what a query needed. Its candidate edges join each way-point to
+its ``k`` nearest within ``radius`` [m in C] (``--radius inf``: no bound). This runs one
+(planner, batch, k, radius, seed) of :func:`swarm_planner.planning_benchmark.run_one` per
+call (so that every run can be wrapped on a shared machine) and merges the records into one
+JSON with a summary per (planner, batch, k, radius)::
 
     python bench/bench_planning_batch.py run --planner cprm --batch 1 --seed 0 --out DIR
+    python bench/bench_planning_batch.py run --planner prm --batch 1 --k 20 --radius inf \
+        --seed 0 --out DIR
     python bench/bench_planning_batch.py merge DIR --json docs/figures/planning_batch_fig5.json
 
 Each record holds, beside the benchmark's own (solved, wall and CPU time, vertices, arcs,
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from pathlib import Path
 import subprocess
@@ -28,9 +32,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from swarm_planner.cprm import RoadmapConfig
 from swarm_planner.planning_benchmark import run_one, summarise
 
 ROOT = Path(__file__).resolve().parent.parent
+#: The candidate edges of the records written before ``--k`` and ``--radius`` existed.
+OLD_K, OLD_RADIUS = 10, 3.0
 #: The code and data a run depends on (a colleague's edit elsewhere does not change it).
 PLANNER_FILES = tuple(f'swarm_planner/swarm_planner/{m}.py' for m in (
     'collision', 'cspace', 'local_planner', 'cprm', 'inflation', 'planning_benchmark',
@@ -51,17 +58,31 @@ def run(args: argparse.Namespace) -> int:
     load0 = os.getloadavg()
     started = time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())
     rec = run_one(args.scenario, args.planner, args.seed, args.time_limit, args.clock,
-                  batch=args.batch)
+                  batch=args.batch, k=args.k, radius=args.radius)
     rec.update(clock=args.clock, time_limit=args.time_limit, commit=commit(),
                started_utc=started, loadavg_before=list(load0),
                loadavg_after=list(os.getloadavg()))
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / f'{args.scenario}_{args.planner}_b{args.batch}_s{args.seed}.json'
+    name = f'{args.scenario}_{args.planner}_b{args.batch}'
+    if (args.k, args.radius) != (OLD_K, OLD_RADIUS):
+        name += f'_k{args.k}_r{args.radius:g}'
+    path = args.out / f'{name}_s{args.seed}.json'
     path.write_text(json.dumps(rec) + '\n', encoding='utf-8')
-    print(f"{args.planner} batch {args.batch} seed {args.seed}: solved {rec['solved']}, "
+    print(f"{args.planner} batch {args.batch} k {args.k} radius {args.radius:g} seed "
+          f"{args.seed}: solved {rec['solved']}, "
           f"{rec['vertices']} vertices, {rec['arcs']} arcs, {rec['cpu_s']:.1f} s CPU, "
           f"{rec['planning_s']:.1f} s wall")
     return 0
+
+
+def setting(rec: dict[str, Any]) -> tuple[str, int, int, float]:
+    """Return a record's (planner, batch, k, radius); radius inf where it was unbounded.
+
+    Records written before the ``k`` and ``radius`` options ran at k = 10, radius = 3.0 m.
+    """
+    radius = rec.get('radius', OLD_RADIUS)
+    return (rec['planner'], rec['batch'], rec.get('k', OLD_K),
+            math.inf if radius is None else float(radius))
 
 
 def _median(values: list[float]) -> float | None:
@@ -69,20 +90,25 @@ def _median(values: list[float]) -> float | None:
 
 
 def summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Return one row per (planner, batch): success, and medians over all and over solved.
+    """Return one row per (planner, batch, k, radius): success, medians over all and solved.
 
     Over all runs a failure counts its full time (it stopped on the limit or on a full road
     map); vertices, arcs and way-points are also given over the solved runs only.
     """
     rows = []
-    for planner, batch in sorted({(r['planner'], r['batch']) for r in records}):
-        runs = [r for r in records if r['planner'] == planner and r['batch'] == batch]
+    for key in sorted({setting(r) for r in records}):
+        planner, batch, k, radius = key
+        runs = [r for r in records if setting(r) == key]
         ok = [r for r in runs if r['solved']]
         row: dict[str, Any] = {
-            'planner': planner, 'batch': batch, 'runs': len(runs), 'solved': len(ok),
+            'planner': planner, 'batch': batch, 'k': k,
+            'radius': radius if math.isfinite(radius) else None,
+            'runs': len(runs), 'solved': len(ok), 'seeds': sorted(r['seed'] for r in runs),
             'seeds_failed': sorted(r['seed'] for r in runs if not r['solved']),
             'median_cpu_s': _median([r['cpu_s'] for r in runs]),
             'p90_cpu_s': float(np.percentile([r['cpu_s'] for r in runs], 90)),
+            'p90_cpu_s_solved': (float(np.percentile([r['cpu_s'] for r in ok], 90))
+                                 if ok else None),
             'median_wall_s': _median([r['planning_s'] for r in runs]),
             'median_vertices': _median([r['vertices'] for r in runs]),
             'median_arcs': _median([r['arcs'] for r in runs]),
@@ -111,13 +137,15 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     def f(v: float | None, fmt: str = '.1f') -> str:
         return '-' if v is None else format(v, fmt)
 
-    lines = ['| planner | batch | solved | CPU median / p90 [s], all | CPU median, solved '
-             '| wall median [s] | vertices, solved: median (range) | vertices, all '
-             '| arcs tried / ok, solved | way-points | path length [m in C] |',
-             '|' + ' --- |' * 11]
+    lines = ['| planner | batch | k | radius [m] | solved | CPU median / p90 [s], all '
+             '| CPU median, solved | wall median [s] | vertices, solved: median (range) '
+             '| vertices, all | arcs tried / ok, solved | way-points | path length [m in C] |',
+             '|' + ' --- |' * 13]
     for r in rows:
+        radius = 'inf' if r['radius'] is None else f"{r['radius']:g}"
         lines.append(
-            f"| {r['planner']} | {r['batch']} | {r['solved']}/{r['runs']} | "
+            f"| {r['planner']} | {r['batch']} | {r['k']} | {radius} | "
+            f"{r['solved']}/{r['runs']} | "
             f"{f(r['median_cpu_s'])} / {f(r['p90_cpu_s'])} | {f(r['median_cpu_s_solved'])} | "
             f"{f(r['median_wall_s'])} | {f(r['median_vertices_solved'], '.0f')} "
             f"({r['min_vertices_solved']}-{r['max_vertices_solved']}) | "
@@ -134,15 +162,17 @@ def merge(args: argparse.Namespace) -> int:
     if not records:
         print(f'bench_planning_batch: no records in {args.dir}', file=sys.stderr)
         return 2
-    records.sort(key=lambda r: (r['planner'], r['batch'], r['seed']))
+    records.sort(key=lambda r: (setting(r), r['seed']))
     rows = summary(records)
     print(markdown(rows))
-    # The benchmark's own summary too (a failure counted at least at its limit), per batch.
+    # The benchmark's own summary too (a failure counted at least at its limit), per
+    # (batch, k, radius).
     bench_rows = []
-    for batch in sorted({r['batch'] for r in records}):
-        runs = [r for r in records if r['batch'] == batch]
+    for batch, k, radius in sorted({setting(r)[1:] for r in records}):
+        runs = [r for r in records if setting(r)[1:] == (batch, k, radius)]
         for row in summarise(runs, max(r['time_limit'] for r in runs)):
-            bench_rows.append({'batch': batch, **row})
+            bench_rows.append({'batch': batch, 'k': k,
+                               'radius': radius if math.isfinite(radius) else None, **row})
     if args.json is not None:
         args.json.write_text(json.dumps({'summary': rows, 'benchmark_summary': bench_rows,
                                          'runs': records}, indent=1) + '\n',
@@ -153,10 +183,15 @@ def merge(args: argparse.Namespace) -> int:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
-    one = sub.add_parser('run', help='one (planner, batch, seed)')
+    one = sub.add_parser('run', help='one (planner, batch, k, radius, seed)')
     one.add_argument('--scenario', default='fig5')
     one.add_argument('--planner', choices=('cprm', 'prm'), required=True)
     one.add_argument('--batch', type=int, required=True)
+    one.add_argument('--k', type=int, default=RoadmapConfig.k,
+                     help='candidate edges per way-point (default %(default)s)')
+    one.add_argument('--radius', type=float, default=RoadmapConfig.radius,
+                     help='longest candidate edge [m in C]; inf: no bound '
+                     '(default %(default)s)')
     one.add_argument('--seed', type=int, required=True)
     one.add_argument('--time-limit', type=float, default=60.0)
     one.add_argument('--clock', choices=('wall', 'cpu'), default='cpu')
@@ -165,8 +200,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     both.add_argument('dir', type=Path)
     both.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
-    if args.command == 'run' and (args.batch < 1 or not args.time_limit > 0.0):
-        parser.error('--batch must be at least 1 and --time-limit positive')
+    if args.command == 'run' and (args.batch < 1 or args.k < 1 or not args.radius > 0.0
+                                  or not args.time_limit > 0.0):
+        parser.error('--batch and --k must be at least 1, --radius and --time-limit '
+                     'positive')
     return args
 
 

@@ -100,9 +100,9 @@ class RoadmapConfig:
     Attributes
     ----------
     k : int
-        Candidate edges per vertex (nearest neighbours).
+        Candidate edges per vertex (nearest neighbours; at least 1).
     radius : float
-        Longest candidate edge [m] (Euclidean in C).
+        Longest candidate edge [m] (Euclidean in C; positive, ``math.inf`` for no bound).
     batch : int
         Way-points added whenever no candidate path is left (at least 1; 1 grows the road
         map one way-point at a time, so its size is the vertices a query needed).
@@ -132,10 +132,16 @@ class RoadmapConfig:
     extend: float = 0.5
 
     def __post_init__(self) -> None:
-        """Reject a batch that cannot grow the road map."""
-        if isinstance(self.batch, bool) or not isinstance(self.batch, (int, np.integer)) \
-                or self.batch < 1:
-            raise ValueError(f'batch must be an integer >= 1, got {self.batch!r}')
+        """Reject a batch that cannot grow the road map, and a k or radius with no edge."""
+        for name in ('batch', 'k'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+                    or value < 1:
+                raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
+        if isinstance(self.radius, bool) or not isinstance(self.radius, (int, float)) \
+                or not self.radius > 0.0:
+            raise ValueError(f'radius must be a positive number (inf: no bound), got '
+                             f'{self.radius!r}')
 
 
 @dataclass
@@ -227,6 +233,9 @@ class Roadmap:
         self.vertices: list[CState] = []
         self._c = np.zeros((0, 5 * self.space.n))
         self._sides = np.zeros((0, self.space.n), dtype=np.int8)
+        #: The neighbour table: _d[i, j] = :meth:`_distances` (i)[j], grown by a row and a
+        #: column per way-point (:meth:`add_vertex`), not rebuilt per search.
+        self._d = np.zeros((0, 0))
         #: Cached arcs, keyed by (from, to) vertex indices; failures as well.
         self.arcs: dict[tuple[int, int], Arc] = {}
         self.arcs_tried = 0
@@ -235,11 +244,17 @@ class Roadmap:
     # -- vertices -----------------------------------------------------------------------
 
     def add_vertex(self, state: CState) -> int:
-        """Add a way-point; return its index."""
+        """Add a way-point; return its index. Its distances join the neighbour table."""
         self.vertices.append(state)
         self._c = np.vstack([self._c, state.c])
         self._sides = np.vstack([self._sides, sides(state)])
-        return len(self.vertices) - 1
+        v = len(self.vertices) - 1
+        d = np.empty((v + 1, v + 1))
+        d[:v, :v] = self._d
+        d[v] = self._distances(v)
+        d[:, v] = self._distances_to(v)
+        self._d = d
+        return v
 
     def sample(self, rng: np.random.Generator) -> CState | None:
         """Draw one admissible way-point (the module docstring's sampler), or None."""
@@ -304,15 +319,38 @@ class Roadmap:
             best = np.where(ok, np.minimum(best, d), best)
         return best
 
+    def _distances_to(self, v: int) -> FloatArray:
+        """Return :meth:`_distances` (j)[v] over j: every way-point's distance to c_v.
+
+        Computed as :meth:`_distances` computes it (the same copies and sides), one column of
+        the neighbour table for the cost of one row.
+        """
+        c = self._c
+        if not self.planner.symmetric:
+            return np.linalg.norm(c[v] - c, axis=1)
+        n = self.space.n
+        agents = c[v, :2 * n].reshape(n, 2)
+        nodes = c[v, 2 * n:].reshape(n, 3)
+        side = self._sides
+        best = np.full(len(c), np.inf)
+        for k in range(n):
+            ok = np.all(np.roll(side[v], -k) == side, axis=1)
+            ck = np.concatenate([np.roll(agents, -k, axis=0).reshape(-1),
+                                 np.roll(nodes, -k, axis=0).reshape(-1)])
+            d = np.linalg.norm(ck - c, axis=1)
+            best = np.where(ok, np.minimum(best, d), best)
+        return best
+
     def candidate_edges(self) -> dict[tuple[int, int], float]:
         """Return the candidate edges (k nearest within ``radius``), minus the failed arcs.
 
         Keys are directed (from, to) vertex pairs; values the weights: the arc's length in C
-        when it has been populated, the straight distance otherwise.
+        when it has been populated, the straight distance otherwise. The distances come from
+        the neighbour table, O(V k) per call plus a sort per row.
         """
         edges: dict[tuple[int, int], float] = {}
         for i in range(len(self.vertices)):
-            d = self._distances(i)
+            d = self._d[i].copy()
             d[i] = np.inf
             for j in np.argsort(d)[:self.config.k]:
                 if d[j] > self.config.radius:

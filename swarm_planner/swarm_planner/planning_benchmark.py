@@ -40,13 +40,15 @@ PLANNERS = ('cprm', 'prm', 'ompl-prm', 'ompl-rrtconnect')
 
 def run_one(scenario_name: str, planner_name: str, seed: int, time_limit: float,
             clock: str = 'wall', ompl_time_limit: float | None = None,
-            batch: int = RoadmapConfig.batch) -> dict[str, Any]:
+            batch: int = RoadmapConfig.batch, k: int = RoadmapConfig.k,
+            radius: float = RoadmapConfig.radius) -> dict[str, Any]:
     """Run one planner on one scenario with one seed; return its record.
 
     ``clock`` is what ``time_limit`` counts for Swarm-CPRM and the PRM ('wall' or 'cpu');
     OMPL's ``solve`` counts wall-clock time, given ``ompl_time_limit`` (default
-    ``time_limit``). ``batch`` is the road map's growth step for Swarm-CPRM and the PRM
-    (:class:`~swarm_planner.cprm.RoadmapConfig`; OMPL grows its own).
+    ``time_limit``). ``batch``, ``k`` and ``radius`` are the road map's growth step and
+    candidate edges for Swarm-CPRM and the PRM (:class:`~swarm_planner.cprm.RoadmapConfig`;
+    OMPL grows and connects its own); the record holds them (``radius`` None if unbounded).
     """
     scenario = load(scenario_name)
     planner = make_planner(scenario)
@@ -68,9 +70,10 @@ def run_one(scenario_name: str, planner_name: str, seed: int, time_limit: float,
     connector = 'crawl' if planner_name == 'cprm' else 'straight'
     result, _ = plan_scenario(scenario, np.random.default_rng(seed), connector,
                               RoadmapConfig(time_limit=time_limit, clock=clock,
-                                            batch=batch),
+                                            batch=batch, k=k, radius=radius),
                               planner=planner)
-    rec.update(batch=batch, solved=result.solved, reason=result.reason,
+    rec.update(batch=batch, k=k, radius=radius if np.isfinite(radius) else None,
+               solved=result.solved, reason=result.reason,
                planning_s=result.planning_s, cpu_s=result.cpu_s, vertices=result.vertices,
                arcs=result.arcs_tried, arcs_ok=result.arcs_ok, path_length=result.length,
                waypoints=len(result.waypoints), switches=result.switches,

@@ -87,6 +87,62 @@ def test_a_batch_that_cannot_grow_is_rejected(batch: object) -> None:
         RoadmapConfig(batch=batch)                       # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize('k, radius', [(0, 3.0), (2.5, 3.0), (True, 3.0), (10, 0.0),
+                                       (10, -1.0), (10, float('nan'))])
+def test_candidate_edges_that_cannot_exist_are_rejected(k: object, radius: float) -> None:
+    with pytest.raises(ValueError, match='k must|radius must'):
+        RoadmapConfig(k=k, radius=radius)                # type: ignore[arg-type]
+
+
+def full_rebuild(rm: Roadmap) -> dict[tuple[int, int], float]:
+    """The candidate edges rebuilt from scratch: every vertex's distances recomputed."""
+    edges: dict[tuple[int, int], float] = {}
+    for i in range(len(rm.vertices)):
+        d = rm._distances(i)
+        d[i] = np.inf
+        for j in np.argsort(d)[:rm.config.k]:
+            if d[j] > rm.config.radius:
+                break
+            for a, b in ((i, int(j)), (int(j), i)):
+                arc = rm.arcs.get((a, b))
+                if arc is None:
+                    edges[(a, b)] = max(float(d[j]), 1e-9)
+                elif arc.success:
+                    edges[(a, b)] = max(arc.length, 1e-9)
+    return edges
+
+
+@pytest.mark.parametrize('k, radius', [(10, 3.0), (3, 2.0), (20, float('inf'))])
+def test_the_incremental_neighbour_table_equals_the_full_rebuild(k: int,
+                                                                 radius: float) -> None:
+    # Way-points on both sides of their rods (the start's alternating sides and another
+    # pattern): pairs with no congruent copy that keeps the sides are infinitely far.
+    sc = scenario(obstacles=ROW)
+    planner = make_planner(sc)
+    assert planner.symmetric
+    config = RoadmapConfig(k=k, radius=radius)
+    rm = Roadmap(planner, sc.field, config=config)
+    rm.add_vertex(start_state(planner, sc))
+    rm.grow(12, np.random.default_rng(5))
+    other = Roadmap(planner, sc.field, sampler=SamplerConfig(sides=(1, 1, -1, 1, -1, -1)))
+    for _ in range(6):
+        s = other.sample(np.random.default_rng(len(rm.vertices)))
+        assert s is not None
+        rm.add_vertex(s)
+    full = np.array([rm._distances(i) for i in range(len(rm.vertices))])
+    assert np.isinf(full).any() and np.isfinite(full).sum() > len(full)
+    np.testing.assert_array_equal(rm._d, full)
+    rng = np.random.default_rng(6)
+    edges = rm.candidate_edges()
+    assert edges == full_rebuild(rm)
+    for a, b in list(edges)[:4]:                         # cached arcs change the weights
+        rm.connect(a, b, rng)
+    assert rm.arcs
+    edges = rm.candidate_edges()
+    assert edges == full_rebuild(rm)
+    assert list(edges) == list(full_rebuild(rm))         # the same order for Dijkstra
+
+
 def test_failed_arcs_leave_the_candidate_graph() -> None:
     sc = scenario(obstacles=ROW)
     planner = make_planner(sc)
