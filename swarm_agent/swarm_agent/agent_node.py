@@ -50,19 +50,16 @@ from __future__ import annotations
 
 import json
 import re
-import sys
 import time
 from collections import Counter
 from functools import partial
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -70,7 +67,8 @@ from std_msgs.msg import Float64MultiArray, UInt64
 
 from swarm_msgs_py import convert, topics
 from swarm_msgs_py.executor import DirectExecutor
-from swarm_msgs_py.scenario import load_scenario, ScenarioError
+from swarm_msgs_py.node_main import run_node
+from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Bearings, ContractError, PlanarStep,
                                  STEP_PERIOD_NS)
 from swarm_planner.degraded import DegradedError, plan_from_msg, request_to_msg
@@ -527,21 +525,7 @@ class AgentNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run one agent node until shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = AgentNode()
-        rclpy.spin(node, executor=DirectExecutor())
-    except (ScenarioError, ValueError) as err:
-        print(f'agent: {err}', file=sys.stderr)
-        raise SystemExit(2) from None
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.write_result()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('agent', AgentNode, args, executor=DirectExecutor, finish=AgentNode.write_result)
 
 
 if __name__ == '__main__':

@@ -22,19 +22,17 @@ ids of the agents it is for; later requests for the same set are answered by tha
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from swarm_msgs_py import convert, topics
+from swarm_msgs_py.node_main import run_node
 from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
@@ -192,21 +190,8 @@ def load_plan_file(path: Path, n_agents: int) -> Waypoints:
 
 def main(args: list[str] | None = None) -> None:
     """Run the planner node until shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (ScenarioError, ValueError, RuntimeError) as err:
-        print(f'planner: {err}', file=sys.stderr)
-        raise SystemExit(2) from None
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.write_result()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('planner', PlannerNode, args, errors=(ScenarioError, ValueError, RuntimeError),
+             finish=PlannerNode.write_result)
 
 
 if __name__ == '__main__':

@@ -48,17 +48,14 @@ physics is :class:`swarm_sim.world.SimWorld`; this node converts and publishes.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from functools import partial
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rclpy.duration import Duration
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -68,7 +65,8 @@ from visualization_msgs.msg import MarkerArray
 from swarm_agent.faults import Dropper
 from swarm_msgs_py import convert, markers, topics
 from swarm_msgs_py.executor import DirectExecutor
-from swarm_msgs_py.scenario import load_scenario, ScenarioError
+from swarm_msgs_py.node_main import run_node
+from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import ContractError, PlanarStep, STEP_PERIOD_NS, WORLD_FRAME
 from swarm_planner.degraded import plan_from_msg, request_from_msg
 
@@ -401,20 +399,7 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the sim until the run ends."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node, executor=DirectExecutor())
-    except (ScenarioError, ValueError) as err:
-        print(f'sim: {err}', file=sys.stderr)
-        raise SystemExit(2) from None
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node('sim', SimNode, args, executor=DirectExecutor)
 
 
 if __name__ == '__main__':

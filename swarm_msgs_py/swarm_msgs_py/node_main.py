@@ -1,0 +1,61 @@
+"""The ``main`` of every SwarmCarry node: start rclpy, spin the node, end with a clear exit.
+
+A node's own checks (its parameters, its scenario file) raise at construction, before it
+creates anything that moves; :func:`run_node` turns them into one line on stderr and exit
+status 2, as the start-up contract of issue 7 asks. Ctrl-C and an external shutdown end the
+node quietly; whatever ends it, its ``finish`` runs (an agent and the planner write their
+result file there) and the node is destroyed.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, Optional, TypeVar
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.node import Node
+
+from .scenario import ScenarioError
+
+N = TypeVar('N', bound=Node)
+
+
+def run_node(name: str, make_node: Callable[[], N], args: Optional[list[str]] = None, *,
+             executor: Optional[Callable[[], Executor]] = None,
+             errors: tuple[type[BaseException], ...] = (ScenarioError, ValueError),
+             finish: Optional[Callable[[N], None]] = None) -> None:
+    """Run one node in this process until it ends.
+
+    Parameters
+    ----------
+    name : str
+        The executable's name, the prefix of its error line.
+    make_node : callable
+        Builds the node (after ``rclpy.init``); the ``errors`` it raises are bad input.
+    args : list of str, optional
+        Command-line arguments for ``rclpy.init`` (default ``sys.argv``).
+    executor : callable, optional
+        Builds what spins the node, after ``rclpy.init`` (e.g. the class
+        :class:`~swarm_msgs_py.executor.DirectExecutor`; default rclpy's global executor).
+    errors : tuple of exception types
+        Raised by ``make_node`` or a callback: printed as ``name: message``, exit status 2.
+    finish : callable, optional
+        Called with the node before it is destroyed, however the run ended.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        rclpy.spin(node, executor=None if executor is None else executor())
+    except errors as err:
+        print(f'{name}: {err}', file=sys.stderr)
+        raise SystemExit(2) from None
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if finish is not None:
+                finish(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
