@@ -8,7 +8,7 @@ PACKAGES := swarm_msgs_py swarm_planner swarm_agent swarm_sim
 # The editable installs are redone when a package's setup.py (its entry points) changes.
 STAMP := $(VENV)/.swarmcarry-installed
 
-.PHONY: demo test lint colcon clean
+.PHONY: demo figures test lint colcon clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,11 @@ SEED ?= 0
 demo: $(STAMP)
 	$(VENV)/bin/run_scenario --scenario $(SCENARIO) --seed $(SEED) \
 		--out runs/$(SCENARIO)-seed$(SEED)-$$(date +%Y%m%d-%H%M%S)
+
+# The paper's Fig. 2-6, each by its own tool, and a table of the paper's numbers beside ours
+# (summary.md; a few minutes).
+figures: $(STAMP)
+	$(VENV)/bin/paper_figures --seed $(SEED) --out runs/figures-seed$(SEED)-$$(date +%Y%m%d-%H%M%S)
 
 test: $(STAMP) lint
 	$(PY) -m pytest

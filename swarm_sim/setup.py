@@ -32,6 +32,7 @@ setup(
             'validate = swarm_sim.validate:main',
             'heading_study = swarm_sim.heading_study:main',
             'localization_study = swarm_sim.localization_study:main',
+            'paper_figures = swarm_sim.paper_figures:main',
         ],
     },
 )
