@@ -57,8 +57,12 @@ def bearing_jacobian(x_i: ArrayLike, x_j: ArrayLike, min_distance: float = MIN_D
         False where |x_i - x_j| < min_distance (there g = 0).
     """
     delta = np.asarray(x_i, dtype=float) - np.asarray(x_j, dtype=float)
-    rho2 = np.einsum('...c,...c->...', delta, delta)
+    dx, dy = delta[..., 0], delta[..., 1]
+    rho2 = dx * dx + dy * dy
     valid = rho2 >= min_distance ** 2
-    inv = np.where(valid, 1.0 / np.where(valid, rho2, 1.0), 0.0)
-    g = np.stack([-delta[..., 1], delta[..., 0]], axis=-1) * inv[..., None]
-    return np.arctan2(delta[..., 1], delta[..., 0]), g, valid
+    inv = 1.0 / rho2 if valid.all() else np.where(valid, 1.0 / np.where(valid, rho2, 1.0), 0.0)
+    g = np.empty(delta.shape)
+    np.multiply(dy, inv, out=g[..., 0])
+    np.negative(g[..., 0], out=g[..., 0])
+    np.multiply(dx, inv, out=g[..., 1])
+    return np.arctan2(dy, dx), g, valid

@@ -49,8 +49,8 @@ The protocol of one time-step k, for every agent (the same order in the study an
    is their uninformed start) with its covariance.
 
 Numerics: the bearing update is the Joseph product's value at the optimal gain, through the
-Cholesky factor of S (:func:`~.kalman.cholesky_update`), with H P one product per filter (H
-a buffer whose zeros stay) and S formed from H's structure; the report's covariance is a
+Cholesky factor of S (:func:`~.kalman.cholesky_update`), with H P and S = (H P) H^T one
+product each per filter (H and H^T buffers whose zeros stay); the report's covariance is a
 Cholesky factor's square (PSD by construction); P stays symmetric. Pairs closer than
 ``MIN_DISTANCE`` are skipped (no NaN for coincident agents); collinear agents only leave some
 directions unobserved.
@@ -258,11 +258,19 @@ class JointEKF:
         self.X[:, -1] = x0
         self.P = np.zeros((M, 2 * S, 2 * S))
         self._Z = np.empty((M, 2 * S + 1, 2 * S + 1))
-        self._H = np.zeros((M, self._rows.size, 2 * S))   # the bearings' Jacobian, a buffer
-        # A view of the peers' 2 x 2 diagonal blocks of the fusion's matrix, (M, S-1, 2, 2).
-        zs = self._Z.strides
-        self._Z_blocks = np.lib.stride_tricks.as_strided(
-            self._Z, (M, S - 1, 2, 2), (zs[0], 2 * (zs[1] + zs[2]), zs[1], zs[2]))
+        # The bearings' Jacobian H and its transpose, buffers whose zeros stay, and strided
+        # views of their entries -g_r at slot r (H's row r, columns 2r and 2r + 1).
+        b, n = self._rows.size, 2 * S
+        self._H = np.zeros((M, b, n))
+        self._Ht = np.zeros((M, n, b))
+        Hf, Htf = self._H.reshape(M, b * n), self._Ht.reshape(M, n * b)
+        self._H_peer = (Hf[:, 0:(S - 1) * (n + 2):n + 2], Hf[:, 1:(S - 1) * (n + 2):n + 2])
+        self._Ht_peer = (Htf[:, 0:(S - 1) * (2 * b + 1):2 * b + 1],
+                         Htf[:, b:b + (S - 1) * (2 * b + 1):2 * b + 1])
+        # Views of the peers' 2 x 2 diagonal blocks of the fusion's matrix, one per entry
+        # (a, c) of the blocks, each (M, S-1).
+        self._Z_blocks = {(a, c): _diagonal(self._Z[:, a:2 * S - 2:2, c:2 * S - 2:2])
+                          for a in (0, 1) for c in (0, 1)}
         self._set_block(self.own, P0, np.ones(M, dtype=bool))
         # What the agent reports (its own position) and what it shares now.
         self.report_x, self.report_P = x0.copy(), P0.copy()
@@ -270,6 +278,8 @@ class JointEKF:
         # The peers' priors used at the last update (the reference while following).
         self._last_x = np.full((M, S, 2), np.nan)
         self._last_tr = np.full((M, S), np.nan)                 # the trace of their covariance
+        # The own slot's entries are never used; finite, they leave the usual case unmasked.
+        self._last_x[:, -1], self._last_tr[:, -1] = 0.0, 0.0
         self._is_own = self.members == self.ids[:, None]
         self._known = self._is_own.copy()                  # states already in X^i
         self.step = 0
@@ -373,7 +383,10 @@ class JointEKF:
         q = np.where(moving, np.maximum(change, 0.0)
                      + sv2 + (self.follow_noise if following else 0.0), 0.0)
         q = q + blind * 0.5 * (0.01 + 3.0 * self.noise.sigma_v) ** 2
-        _diagonal(self.P)[...] += np.repeat(q, 2, axis=1)
+        n = self.P.shape[-1]
+        P_flat = self.P.reshape(M, n * n)
+        P_flat[:, ::2 * n + 2] += q                           # P's entries (2s, 2s)
+        P_flat[:, n + 1::2 * n + 2] += q                      # and (2s + 1, 2s + 1)
         # Peers enter X^i from their second shared estimate on (the first is their
         # uninformed start, before they saw a bearing), uncorrelated, with their covariance.
         new = valid & ~self._known & (self.step >= 2)
@@ -390,25 +403,30 @@ class JointEKF:
         if self.anchor is not None:
             a = self.anchor
             anchor_ok = ok_all[:, a] & np.isfinite(z_all[:, a])
-            xa = np.nan_to_num(y_all[:, a])
+            xa = y_all[:, a]
+            if not np.all(np.isfinite(xa)):
+                xa = np.nan_to_num(xa)
             if self.ray_init and self.step <= 1 and np.any(anchor_ok):
                 x_r, P_r = ray_prior(xa, np.nan_to_num(z_all[:, a]), self.field,
                                      self.noise.sigma_theta, self.ray_length)
                 self.X[anchor_ok, -1] = x_r[anchor_ok]
                 self._set_block(self.own, P_r, anchor_ok)
-            # The anchor is one more bearing, against a known position.
-            pos = np.concatenate([self.X, xa[:, None]], axis=1)            # (M, S+1, 2)
-            z = np.concatenate([z, z_all[:, a, None]], axis=1)
-            usable = np.concatenate([valid & self._known, anchor_ok[:, None]], axis=1)
+            # The anchor is one more bearing, against a known position: the bearings' other
+            # ends are the peers' slots, then the anchor (the rows of the update).
+            pos = np.concatenate([self.X[:, :-1], xa[:, None]], axis=1)   # (M, S, 2)
+            z = np.concatenate([z[:, :-1], z_all[:, a, None]], axis=1)
+            usable = np.concatenate([(valid & self._known)[:, :-1], anchor_ok[:, None]], axis=1)
         else:
-            pos, usable = self.X, valid & self._known
+            pos, z, usable = self.X[:, :-1], z[:, :-1], (valid & self._known)[:, :-1]
 
         # (c) the own bearings.
-        xi = self.X[:, -1]
-        h, g, ok = bearing_jacobian(xi[:, None, :], pos, MIN_DISTANCE)
+        h, g, ok = bearing_jacobian(self.X[:, -1:], pos, MIN_DISTANCE)
         use = usable & ok & np.isfinite(z)
-        g = (g * use[..., None])[:, self._rows]
-        nu = np.where(use, wrap_angle(np.where(use, z, 0.0) - h), 0.0)[:, self._rows]
+        if np.all(use):
+            nu = wrap_angle(z - h)
+        else:
+            g = g * use[..., None]
+            nu = np.where(use, wrap_angle(np.where(use, z, 0.0) - h), 0.0)
         if self._rows.size:
             self.X, self.P = self._bearing_update(g, nu)
 
@@ -425,19 +443,21 @@ class JointEKF:
         anchor's. The Jacobian is sparse: row r is g_r at the own slot and -g_r at slot r (the
         anchor's row only the former). H P is one product with H written into a buffer whose
         other entries stay zero (one BLAS call per filter: faster than gathering P's own rows
-        and the peers' rows separately, 0.15 against 0.24 ms for 450 filters of 18 states);
-        S = H P H^T + R from H P and the structure of H.
+        and the peers' rows separately, 0.15 against 0.24 ms for 450 filters of 18 states),
+        and S = (H P) H^T + R one more, with H^T a second such buffer (0.07 ms against 0.33 for
+        S assembled from H's structure). Only H's non-zero entries are written, -g_r through
+        strided views of the two buffers.
         """
         M, S = self.X.shape[:2]
         p = S - 1
-        H, r = self._H, np.arange(p)
+        H, Ht = self._H, self._Ht
         H[:, :, -2:] = g
-        H[:, r, 2 * r] = -g[:, :p, 0]
-        H[:, r, 2 * r + 1] = -g[:, :p, 1]
+        Ht[:, -2:, :] = np.swapaxes(g, -1, -2)
+        for c in (0, 1):
+            self._H_peer[c][...] = -g[:, :p, c]
+            self._Ht_peer[c][...] = -g[:, :p, c]
         HP = H @ self.P                                       # (M, b, n)
-        Sb = HP[:, :, -2:] @ np.ascontiguousarray(np.swapaxes(g, -1, -2))  # S = H (H P)^T
-        HP4 = HP[:, :, :-2].reshape(M, -1, p, 2)
-        Sb[:, :, :p] -= HP4[..., 0] * g[:, None, :p, 0] + HP4[..., 1] * g[:, None, :p, 1]
+        Sb = HP @ Ht                                          # S = H P H^T + R
         _diagonal(Sb)[...] += self.noise.sigma_theta ** 2
         x, P = cholesky_update(self.X.reshape(M, 2 * S), self.P, np.swapaxes(HP, -1, -2), Sb,
                                nu)
@@ -465,8 +485,8 @@ class JointEKF:
         n, f = 2 * S, 2 * (S - 1)
         Z = self._Z                                           # a buffer: no page faults
         Z[:, :n, :n] = self.P
-        Ry = self.alpha * By[:, :-1] + _RY_FLOOR * np.eye(2)            # (M, S-1, 2, 2)
-        self._Z_blocks += Ry
+        for (a, c), block in self._Z_blocks.items():                    # Ry = alpha B + floor I
+            block += self.alpha * By[:, :-1, a, c] + (_RY_FLOOR if a == c else 0.0)
         nu = (y[:, :-1] - self.X[:, :-1]).reshape(M, f)
         fp = fuse[:, :-1]
         if not np.all(fp):
