@@ -9,7 +9,7 @@
     .venv/bin/python bench/bench_faults.py repeat --scenario short6 --plan PLAN.json \
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
-        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--json OUT]
+        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--spare-policy keep|retire] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -51,6 +51,7 @@ import numpy as np
 from swarm_msgs_py import convert, topics
 from swarm_msgs_py.bag import BagReader
 from swarm_msgs_py.types import STEP_PERIOD_NS
+from swarm_planner.degraded import SPARE_POLICIES, SPARE_POLICY
 from swarm_sim import scenarios
 from swarm_sim.run_report import read_trace
 
@@ -251,6 +252,7 @@ def repeat(args: argparse.Namespace, work: Path) -> dict[str, Any]:
 
 def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Run each seed in-process, with the kills if any."""
+    from swarm_planner.degraded import Replanner
     from swarm_planner.planner_node import load_plan_file
     from swarm_sim.inprocess import run_inprocess
     scenario = scenarios.load(args.scenario_path)
@@ -258,22 +260,25 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
     runs = []
     for seed in seeds_from(args.seeds):
-        run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills)
+        replanner = Replanner(scenario, seed, spare_policy=args.spare_policy) if kills else None
+        run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
+                            replanner=replanner)
         s = run.summary
         runs.append({'seed': seed, 'reached': s['reached'], 'reason': s['reason'],
                      'steps': s['steps'], 'final_load_error': s['final_load_error'],
                      'blocked_steps': s['blocked_steps'], 'takeovers': s.get('takeovers'),
-                     'load_fell': s.get('load_fell'),
+                     'load_fell': s.get('load_fell'), 'retired': s.get('retired'),
                      'replans': [{k: e.get(k) for k in ('dead', 'requester', 'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
-                                                        'error')
+                                                        'retired', 'error')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
                      'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1], default=int), flush=True)
     reached = [r for r in runs if r['reached']]
-    return {'kills': args.kill or [], 'runs': runs, 'reached': len(reached), 'of': len(runs),
+    return {'kills': args.kill or [], 'spare_policy': args.spare_policy, 'runs': runs,
+            'reached': len(reached), 'of': len(runs),
             'steps_when_reached': [r['steps'] for r in reached],
             'load_fell': sum(r['reason'] == 'load_fell' for r in runs)}
 
@@ -298,6 +303,9 @@ def main() -> None:
                            help='AGENT@STEP')
         if name == 'inprocess':
             p.add_argument('--max-steps', type=int, default=None)
+            p.add_argument('--spare-policy', choices=SPARE_POLICIES, default=SPARE_POLICY,
+                           help='what a re-plan does with the spare agents (live runs: '
+                           'run_scenario --spare-policy, after --extra)')
         else:
             p.add_argument('--seed', type=int, default=0)
         if name == 'silence':

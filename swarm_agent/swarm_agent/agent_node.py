@@ -34,7 +34,10 @@ Faults (issue 7)
   then (``drop``) costs no hold. 0 never holds.
 - A peer that vanishes from the bearings has died (:mod:`swarm_planner.degraded`): the agent
   carries on in the mechanism without it (:class:`swarm_agent.faults.Takeover`), holds still
-  until the planner's re-plan for the agents left arrives, and asks for it.
+  until the planner's re-plan for the agents left arrives, and asks for it. A re-plan that
+  leaves this agent out, alive (the planner's ``spare_policy`` ``retire``), retires it: it
+  lets go of its rod and stands still for good (the sim takes it out of the mechanism and its
+  beacon goes dark, so the others carry on without it as without a dead agent).
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that
@@ -168,6 +171,8 @@ class AgentNode(Node):
         self.counts: Counter[str] = Counter()   # estimates silenced, dropped, cut off
         self.takeover: Takeover | None = None
         self.stranded = ''                  # why this agent can no longer carry, if it cannot
+        self.retired = ''                   # why a re-plan left this agent out, if it did
+        self._retired_peers: set[int] = set()   # peers that a re-plan left out
         self._replans: dict[tuple[int, ...], object] = {}   # re-plans heard, by live set
         self._waiting: tuple[int, float] | None = None   # (t_k, since) of an overdue update
 
@@ -290,6 +295,14 @@ class AgentNode(Node):
             self._reject('replan', err)
             return
         self._replans[live] = waypoints
+        if self.takeover is not None and set(live) < set(self.takeover.live):
+            out = set(self.takeover.live) - set(live)
+            self._retired_peers |= out - {self.agent_id}
+            if self.agent_id in out and not self.retired:
+                self.retired = f're-plan for agents {list(live)}'
+                self._event('retired', None)
+                self.get_logger().warning(f'retired by the {self.retired}: letting go of the '
+                                          'rod, standing still')
         self._offer_replan()
         self._advance()
 
@@ -306,11 +319,11 @@ class AgentNode(Node):
             self.lost_since.pop(j, None)
         step = bearings.stamp_ns // STEP_PERIOD_NS
         for j in sorted(gone):
-            self._event('dead', j, step)
+            self._event('retired' if j in self._retired_peers else 'dead', j, step)
         self.get_logger().warning(f'agents {sorted(gone)} vanished from the bearings at step '
                                   f'{step}: they died; carrying on without '
                                   f'{sorted(self.sync.dead)}')
-        if self.stranded:
+        if self.stranded or self.retired:
             return
         try:
             self.takeover = Takeover(self.core, self.sync.dead, self.seed, self.takeover)
@@ -445,12 +458,13 @@ class AgentNode(Node):
     def _step(self, peers: dict[int, AgentEstimate], stamp_ns: int) -> PlanarStep:
         """Return this turn's command: the full swarm's step, the reduced one's, or none.
 
-        None (zero, holding its rod) when stranded, cut off with ``silent_hold``, or while a
+        None (zero, holding its rod) when stranded or retired (the sim has released its
+        rod then), cut off with ``silent_hold``, or while a
         peer has been lost for ``hold_when_lost`` steps. ``release`` says whether the step
         lets go of the rod first (Algorithm 1's release, eta > 6).
         """
         hold = PlanarStep(self.agent_id, np.zeros(2), stamp_ns)
-        if self.stranded or (self.silent_hold and self._cut_off(stamp_ns)):
+        if self.stranded or self.retired or (self.silent_hold and self._cut_off(stamp_ns)):
             return hold
         k = stamp_ns // STEP_PERIOD_NS
         if self.hold_when_lost and any(k - since >= self.hold_when_lost
@@ -491,6 +505,7 @@ class AgentNode(Node):
             'lost_now': sorted(set(range(self.n_agents)) - self.sync.live - self.sync.dead
                                - {self.agent_id}),
             'stranded': self.stranded,
+            'retired': self.retired,
             'replanned': self.takeover is not None and self.takeover.has_plan(),
             'updates_skipped': self.sync.skipped,
             'unshared_estimates': self.unsent,

@@ -30,7 +30,10 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
   where they stopped);
 - a **re-plan** (the planner to the agents, ``/planner/replan``, latched): dims ``live``
   (M), ``waypoint`` (W), ``c`` (5M); data: the live agents' ids, then the way-points of the
-  reduced swarm, one Eq. 5 row each, in the order of ``live``.
+  reduced swarm, one Eq. 5 row each, in the order of ``live``. An agent alive but not in
+  ``live`` is **retired** (:data:`SPARE_POLICIES`, :func:`retired_agents`): it lets go of its
+  rod and parks, as a dead agent does (its body an obstacle, its beacon dark), and the others
+  carry on without it.
 """
 
 from __future__ import annotations
@@ -221,6 +224,41 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     return goal_state(planner, scenario)
 
 
+#: What a re-plan does with the spare agents, those whose rods are free in its settled start
+#: when more than six are left (:class:`Replanner`'s ``spare_policy``):
+#:
+#: - ``'keep'``: every live agent takes part; the plan is for all of them (one rod, or more,
+#:   free), and which rods carry is, in each agent's belief, a guess on the estimates.
+#: - ``'retire'``: the spares are retired: the plan is for the six carriers of the start, and
+#:   a spare lets go of its rod for good and parks where it stands (:func:`retired_agents`).
+#:   Six agents, six carrying rods: every belief agrees with the truth on which rods carry.
+#:   The swarm has no spare left then: a further carrier's death leaves five (the load
+#:   falls).
+SPARE_POLICIES = ('keep', 'retire')
+#: The default of :class:`Replanner`, the planner node and ``run_scenario``.
+SPARE_POLICY = 'keep'
+
+
+def spares(state: CState, live: Sequence[int]) -> tuple[int, ...]:
+    """Return the ids of the agents whose rods are free in ``state`` (a reduced swarm's).
+
+    ``live`` are the reduced swarm's agents' ids, in its order.
+    """
+    return tuple(int(live[r]) for r in np.flatnonzero(~np.asarray(state.carrying, bool)))
+
+
+def retired_agents(live_now: Iterable[int], planned: Iterable[int]) -> tuple[int, ...]:
+    """Return the agents that a re-plan for ``planned`` retires, of those alive ``live_now``.
+
+    A plan whose agents are a strict subset of the agents alive retires the others; a plan
+    with an agent that is no longer alive (made before a later death) retires nobody.
+    """
+    now, plan = set(map(int, live_now)), set(map(int, planned))
+    if not plan < now:
+        return ()
+    return tuple(sorted(now - plan))
+
+
 #: The margins a re-plan tries, as fractions of ``limits.inflation``, widest first.
 MARGIN_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
 
@@ -363,12 +401,22 @@ class Replanner:
     order : {'tilt', 'arrival'}
         Which request of a set first: the least tilted start (the belief with the load
         settled on the agents left), or the first to arrive.
+    spare_policy : {'keep', 'retire'}
+        :data:`SPARE_POLICIES`: with more than six agents left, plan for all of them, or
+        retire the spares of the request's settled start and plan for its six carriers (the
+        same load pose: the spares' rods are free). A retiring plan solves the request's set
+        and the set with the spares too (the agents ask again once the spares are gone).
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = 60.0,
-                 clock: str = 'cpu', retry: bool = True, order: str = 'tilt') -> None:
+                 clock: str = 'cpu', retry: bool = True, order: str = 'tilt',
+                 spare_policy: str = SPARE_POLICY) -> None:
         if order not in ('tilt', 'arrival'):
             raise ValueError(f"order must be 'tilt' or 'arrival', got {order!r}")
+        if spare_policy not in SPARE_POLICIES:
+            raise ValueError(f'spare_policy must be one of {SPARE_POLICIES}, got '
+                             f'{spare_policy!r}')
+        self.spare_policy = spare_policy
         self.retry = bool(retry)
         self.order = order
         self.scenario = scenario
@@ -448,11 +496,20 @@ class Replanner:
             self.attempts.append(record)
             seed = self.seed + len(self.attempts)
         live = tuple(live_agents(self.scenario.n_agents, request.dead))
+        out = request.dead
         tic, cpu = time.monotonic(), time.process_time()
         try:
             c = request.configuration
-            reduced, _, start = reduce(self.scenario, request.dead, c.agents,
-                                       fit_pose(self.scenario.platform, c))
+            pose = fit_pose(self.scenario.platform, c)
+            reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
+            retired = spares(start, live) if self.spare_policy == 'retire' else ()
+            if retired:
+                # The spares' rods are free: without them the six carriers hold the load in
+                # the same pose (the settle re-solves it).
+                out = tuple(sorted(set(request.dead) | set(retired)))
+                live = tuple(live_agents(self.scenario.n_agents, out))
+                reduced, _, start = reduce(self.scenario, out, c.agents, start.pose())
+                record['retired'] = list(retired)
             planner, margins = replan_planner(self.scenario, reduced, start)
             record['margins'] = margins
             waypoints = replan(planner, reduced, start, seed, self.time_limit, self.clock,
@@ -463,8 +520,9 @@ class Replanner:
                               cpu_s=time.process_time() - cpu, error=str(err))
             return dict(record), live, None
         with self._lock:
-            self._solved.add(request.dead)
-            self._untried.pop(request.dead, None)
+            for dead in {request.dead, out}:
+                self._solved.add(dead)
+                self._untried.pop(dead, None)
             record.update(status='published', planning_s=time.monotonic() - tic,
                           cpu_s=time.process_time() - cpu,
                           waypoints=len(waypoints.configurations))

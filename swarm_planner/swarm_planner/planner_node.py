@@ -16,6 +16,9 @@ obstacles, the load settled on the rest, Swarm-CPRM to the goal within
 ``replan_time_limit`` seconds of ``replan_clock`` time, CPU by default: on a loaded machine
 wall time is mostly other work's) and publishes it, latched, on ``/planner/replan`` with the
 ids of the agents it is for; later requests for the same set are answered by that plan.
+``spare_policy`` (:data:`swarm_planner.degraded.SPARE_POLICIES`): with ``retire``, a re-plan
+with more than six agents left is for the six carriers of its start, and the agents it
+leaves out let go of their rods and park.
 ``result_path``: on shutdown, a JSON file listing the re-plans.
 """
 
@@ -37,7 +40,8 @@ from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
 from .cprm import make_planner, Roadmap, RoadmapConfig, start_state, goal_state
-from .degraded import held_goal, plan_to_msg, Replanner, request_from_msg
+from .degraded import (held_goal, plan_to_msg, Replanner, request_from_msg, SPARE_POLICIES,
+                       SPARE_POLICY)
 
 
 class PlannerNode(Node):
@@ -51,6 +55,7 @@ class PlannerNode(Node):
         self.declare_parameter('plan_file', '')
         self.declare_parameter('replan_time_limit', 60.0)
         self.declare_parameter('replan_clock', 'cpu')
+        self.declare_parameter('spare_policy', SPARE_POLICY)
         self.declare_parameter('result_path', '')
         path = self.get_parameter('scenario').value
         if not path:
@@ -72,8 +77,12 @@ class PlannerNode(Node):
         if self.replan_clock not in ('wall', 'cpu'):
             raise ValueError(f"parameter replan_clock: 'wall' or 'cpu', got "
                              f'{self.replan_clock!r}')
+        spare_policy = self.get_parameter('spare_policy').value
+        if spare_policy not in SPARE_POLICIES:
+            raise ValueError(f'parameter spare_policy: one of {", ".join(SPARE_POLICIES)}, '
+                             f'got {spare_policy!r}')
         self.replanner = Replanner(self.scenario, self.seed, self.replan_time_limit,
-                                   self.replan_clock)
+                                   self.replan_clock, spare_policy=spare_policy)
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self.rejected = 0

@@ -209,7 +209,8 @@ class FaultWorld:
     (the same random numbers in the same order: a run without faults is bit for bit the
     one without this wrapper). :meth:`kill` applies :mod:`swarm_planner.degraded`'s release
     to the truth: a new world over the live agents, starting from the true configuration,
-    drawing from the same generator.
+    drawing from the same generator. :meth:`retire` does the same for an agent that a re-plan
+    leaves out (``live`` is then the agents neither dead nor retired).
 
     Parameters
     ----------
@@ -223,6 +224,8 @@ class FaultWorld:
         self.n = world.n
         self.live = list(range(self.n))
         self.dead: dict[int, dict] = {}        #: agent -> {'step', 'carried', 'position'}
+        #: Agents retired by a re-plan (alive, out of the mechanism), like :attr:`dead`.
+        self.retired: dict[int, dict] = {}
         self.bodies = np.zeros((self.n, 2))
         self.takeovers = 0
         self.fallen = ''                        #: why the load fell (empty: it did not)
@@ -235,16 +238,34 @@ class FaultWorld:
         Raises
         ------
         ValueError
-            ``agent`` is unknown or already dead.
+            ``agent`` is unknown or no longer takes part (dead or retired).
         """
+        self._release(agent, self.dead, detected_by=detected_by)
+
+    def retire(self, agent: int) -> None:
+        """Agent ``agent`` is retired by a re-plan: it lets go of its rod and parks.
+
+        The physics of a death (:mod:`swarm_planner.degraded`'s ``SPARE_POLICIES``): its rod
+        leaves the mechanism, its body stays as an obstacle, its beacon goes dark; it is
+        reported apart from the deaths (``retired``).
+
+        Raises
+        ------
+        ValueError
+            ``agent`` is unknown or no longer takes part.
+        """
+        self._release(agent, self.retired)
+
+    def _release(self, agent: int, table: dict[int, dict], **more: str) -> None:
         if agent not in self.live:
             raise ValueError(f'agent {agent} is not alive')
         agents, pose, carrying = self.agents(), self.world.load_pose(), self.carrying()
-        self.dead[agent] = {'step': self.world.k, 'carried': bool(carrying[agent]),
-                            'position': agents[agent].tolist(), 'detected_by': detected_by}
+        table[agent] = {'step': self.world.k, 'carried': bool(carrying[agent]),
+                        'position': agents[agent].tolist(), **more}
         self.bodies[agent] = agents[agent]
+        out = {**self.dead, **self.retired}
         try:
-            reduced = reduce(self.scenario, self.dead, agents, pose)[0]
+            reduced = reduce(self.scenario, out, agents, pose)[0]
             world = SimWorld(reduced, self.world.rng)
         except (DegradedError, MoveError, LoadMoveError) as err:
             self.fallen = str(err)   # the run ends here: the world stays as it was
@@ -255,7 +276,7 @@ class FaultWorld:
         if carrying[agent]:
             self.takeovers += 1
         self.world = world
-        self.live = live_agents(self.n, self.dead)
+        self.live = live_agents(self.n, out)
 
     # --- the time-step, in the full swarm's ids -----------------------------------------------
 
@@ -267,7 +288,7 @@ class FaultWorld:
     def bearings(self, stamp_ns: int) -> dict[int, Bearings]:
         """Z_i(k) of every live agent, by id; the dead are neither measured nor measuring."""
         z = self.world.bearings(stamp_ns)
-        if not self.dead:
+        if len(self.live) == self.n:
             return dict(enumerate(z))
         ids = np.array(self.live)
         return {ids[r]: Bearings(int(ids[r]), ids[b.peer_ids], b.angles, b.stamp_ns)
@@ -310,7 +331,7 @@ class FaultWorld:
 
     def configuration(self) -> Configuration:
         """Return the full swarm's c (Eq. 5); the dead agents' nodes move with the load."""
-        if not self.dead:
+        if len(self.live) == self.n:
             return self.world.configuration()
         return Configuration.from_pose(self.scenario.platform, self.load_pose(), self.agents())
 
@@ -320,5 +341,6 @@ class FaultWorld:
         if self.fallen:
             out.update(reached=False, reason='load_fell', load_fell=self.fallen)
         out['agents_lost'] = {str(k): v for k, v in sorted(self.dead.items())}
+        out['retired'] = {str(k): v for k, v in sorted(self.retired.items())}
         out['takeovers'] = self.takeovers
         return out

@@ -15,8 +15,10 @@ kill:AGENT@STEP`` does, at their turn of that step (the sim's turn deadline), in
 missing from its bearings, carries on in a :class:`swarm_agent.faults.Takeover` and sends its
 re-plan request; the planner node's policy (:class:`swarm_planner.degraded.Replanner`) plans
 them, and the plan reaches the agents ``replan_delay`` time-steps after the requests (the
-steps that a live sim runs on while the planner plans). With no kills the run is bit for bit
-the one without them.
+steps that a live sim runs on while the planner plans). A plan that leaves live agents out
+retires them when it arrives (``spare_policy='retire'``): they let go and park, and the others
+notice them gone from their bearings at the next step, as a death. With no kills the run is
+bit for bit the one without them.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 from swarm_agent.core import AgentCore, DEFAULT_ESTIMATOR
 from swarm_agent.faults import Takeover
 from swarm_msgs_py.types import AgentEstimate, PlanarStep, Scenario, STEP_PERIOD_NS, Waypoints
-from swarm_planner.degraded import DegradedError, Replanner
+from swarm_planner.degraded import DegradedError, Replanner, retired_agents
 
 from .faults import FaultWorld
 from .world import SimWorld
@@ -116,6 +118,13 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                     arriving.append((world.k + replan_delay, live, waypoints))
         for when, live, waypoints in arriving:
             if when <= world.k:
+                # A plan without some live agents retires them (the sim node's _on_replan):
+                # they let go and park; the others see their beacons go dark next step.
+                for j in retired_agents(world.live, live):
+                    world.retire(j)
+                    out.events.append({'event': 'retired', 'agent': j, 'step': world.k})
+                if world.fallen:
+                    break
                 for take in takeovers:
                     if take is not None and not take.has_plan():
                         take.offer(live, waypoints)

@@ -6,6 +6,7 @@
                  [--domain-id D] [--plan PLAN.json] [--timeout SECONDS]
                  [--fault kill:AGENT@STEP | silence:AGENT@STEP+STEPS | drop:P ...]
                  [--liveness-timeout S] [--turn-timeout S] [--replan-time-limit S]
+                 [--spare-policy keep|retire]
 
 Starts ``sim``, ``planner`` and one ``agent`` process per robot (no ros2 launch), each in its
 own session and all in one ROS domain of their own; records every topic of that domain into a
@@ -58,6 +59,7 @@ from swarm_msgs_py import topics
 from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import ScenarioError
 from swarm_msgs_py.types import STEP_PERIOD_NS
+from swarm_planner.degraded import SPARE_POLICIES, SPARE_POLICY
 from swarm_planner.planner_node import load_plan_file
 
 from . import scenarios
@@ -116,6 +118,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument('--replan-time-limit', type=float, default=None,
                         help='the planner\'s budget [s] for a re-plan (default: the planner '
                         'node\'s, 60 s)')
+    parser.add_argument('--spare-policy', choices=SPARE_POLICIES, default=None,
+                        help='what a re-plan does with the spare agents when more than six are '
+                        f'left (default: the planner node\'s, {SPARE_POLICY})')
     args = parser.parse_args(argv)
     if args.seed < 0:
         parser.error(f'--seed must be >= 0, got {args.seed}')
@@ -159,21 +164,24 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
                     results_dir: Path | None = None, liveness_timeout: float | None = None,
                     turn_timeout: float | None = None,
                     replan_time_limit: float | None = None,
-                    estimator: str = DEFAULT_ESTIMATOR) -> dict[str, list[str]]:
+                    estimator: str = DEFAULT_ESTIMATOR,
+                    spare_policy: str | None = None) -> dict[str, list[str]]:
     """Return the argv of every process of a live run: planner, one agent each, sim (last).
 
     ``extra_subscribers`` is how many more subscribers (a recorder) the sim waits for on each
     of its topics before step 0; ``plan_file`` makes the planner publish a saved plan;
     ``estimator`` is the agents' localization; ``faults`` sets the agents' ``silence`` and
     the publishers' ``drop_probability`` (the kills are the caller's); ``results_dir`` gets
-    each agent's and the planner's result file (``<name>.json``); the timeouts are the nodes'
-    defaults unless given.
+    each agent's and the planner's result file (``<name>.json``); the timeouts and the
+    re-plan's ``spare_policy`` are the nodes' defaults unless given.
     """
     faults = faults or FaultPlan()
     common = {'scenario': str(scenario_path), 'seed': seed}
     planner = dict(common, plan_file=str(plan_file)) if plan_file else dict(common)
     if replan_time_limit is not None:
         planner['replan_time_limit'] = float(replan_time_limit)
+    if spare_policy is not None:
+        planner['spare_policy'] = spare_policy
     if results_dir is not None:
         planner['result_path'] = str(results_dir / 'planner.json')
     commands = {'planner': node_command('swarm_planner.planner_node', planner)}
@@ -273,6 +281,7 @@ def run(args: argparse.Namespace) -> dict:
                                liveness_timeout=args.liveness_timeout,
                                turn_timeout=args.turn_timeout,
                                replan_time_limit=args.replan_time_limit,
+                               spare_policy=args.spare_policy,
                                estimator=args.estimator)
     processes: dict[str, NodeProcess] = {}
     kills = dict(faults.kills)          # agent -> step, until done

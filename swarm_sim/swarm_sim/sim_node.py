@@ -31,7 +31,9 @@ still be waiting for the plan), or whose command topic has lost its publisher (t
 dead: :class:`swarm_sim.faults.FaultWorld` releases its rod and the load settles on the
 others (:mod:`swarm_planner.degraded`'s model), it gets no more turns or measurements and
 vanishes from the others' bearings (its beacon went dark); the step goes on with the next
-agent. Fewer than six left, or a load that cannot settle, ends the run (``load_fell``).
+agent. A re-plan that leaves live agents out (the planner's ``spare_policy``) retires them
+when it arrives: the same release (:meth:`swarm_sim.faults.FaultWorld.retire`), reported
+apart. Fewer than six left, or a load that cannot settle, ends the run (``load_fell``).
 Between two steps the sim holds its clock while the agents left wait for their re-plan (from
 the first request for its set of dead agents until the plan for its live agents is out, at
 most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`).
@@ -68,7 +70,7 @@ from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.node_main import run_node
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import ContractError, PlanarStep, STEP_PERIOD_NS, WORLD_FRAME
-from swarm_planner.degraded import plan_from_msg, request_from_msg
+from swarm_planner.degraded import plan_from_msg, request_from_msg, retired_agents
 
 from .faults import FaultWorld, ReplanHold
 from .startup import check_start
@@ -268,15 +270,24 @@ class SimNode(Node):
             self._declare_dead(current, 'turn_timeout')
 
     def _declare_dead(self, i: int, why: str) -> None:
-        """Agent i died: release its rod, drop it from the turns, go on (or end the run)."""
-        was_current = self.order[self.position] == i
-        self.world.kill(i, why)
+        """Agent i died (or ``why`` is 'retired'): release its rod, drop it from the turns.
+
+        The step goes on (or the run ends, if the load fell).
+        """
+        was_current = self.position < len(self.order) and self.order[self.position] == i
+        if why == 'retired':
+            self.world.retire(i)
+        else:
+            self.world.kill(i, why)
         self.get_logger().warning(
-            f'agent {i} died at step {self.world.k} ({why}): its rod is released, '
+            f'agent {i} {"retired" if why == "retired" else "died"} at step {self.world.k} '
+            f'({why}): its rod is released, '
             f'{len(self.world.live)} agents carry on' + (
                 f'; the load fell: {self.world.fallen}' if self.world.fallen else ''))
         if self.world.fallen:
             self._finish()
+            return
+        if i not in self.order:
             return
         where = self.order.index(i)
         self.order.pop(where)
@@ -321,6 +332,12 @@ class SimNode(Node):
             live, _ = plan_from_msg(msg, self.n)
         except ContractError:
             return
+        # A plan that leaves live agents out retires them (the planner's spare_policy): they
+        # let go of their rods and park, as in a death (FaultWorld.retire).
+        for i in retired_agents(self.world.live, live):
+            self._declare_dead(i, 'retired')
+            if self.done:
+                return
         self.replan_hold.planned.add(tuple(live))
         if self.held and not self._hold():
             self._begin_step()

@@ -21,7 +21,7 @@ from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError
                                     GOAL_FREE_EXTENSION, held_goal, level_and_plan,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
-                                    without_agents)
+                                    retired_agents, spares, without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim import scenarios
@@ -539,3 +539,80 @@ def test_the_sim_holds_its_clock_from_the_request_until_the_plan_is_out():
     assert not ReplanHold(limit=0.0).hold([2], live, 0.0)
     with pytest.raises(ValueError):
         ReplanHold(-1.0)
+
+
+# --- the spare policy: retire the agents whose rods are free in the re-plan's start ------------
+
+def test_a_retired_agent_lets_go_and_parks_and_the_load_stays_on_the_six(oct8):
+    world = FaultWorld(SimWorld(oct8, np.random.default_rng(1)))
+    first, spare = (int(k) for k in np.flatnonzero(~world.carrying()))
+    world.kill(first, 'test')
+    pose, where = world.load_pose(), world.agents()[spare].copy()
+    world.retire(spare)
+    assert not world.fallen and world.takeovers == 0
+    assert world.live == [i for i in range(8) if i not in (first, spare)]
+    assert list(world.summary()['agents_lost']) == [str(first)]
+    assert world.summary()['retired'][str(spare)]['carried'] is False
+    # A free rod let go: the six carriers hold the load where it was; the spare goes dark.
+    np.testing.assert_allclose(world.load_pose().position, pose.position, atol=1e-9)
+    assert world.carrying().sum() == 6 and not world.carrying()[spare]
+    assert all(spare not in b.peer_ids for b in world.bearings(0).values())
+    step(world, {i: np.array([0.01, 0.0]) for i in world.live})
+    np.testing.assert_array_equal(world.agents()[spare], where)
+    with pytest.raises(ValueError):
+        world.retire(spare)
+    # With six left none is spare: a carrier's death lets the load fall.
+    world.kill(world.live[0], 'test')
+    assert world.fallen
+
+
+def test_which_agents_a_replan_retires():
+    live = [0, 1, 3, 4, 5, 6, 7]
+    assert retired_agents(live, (0, 1, 3, 4, 6, 7)) == (5,)
+    assert retired_agents(live, live) == ()
+    # A plan with an agent dead since (made before a later death) retires nobody.
+    assert retired_agents([0, 1, 3, 4, 6, 7], (0, 1, 3, 4, 5, 6, 7)) == ()
+
+
+def test_a_retiring_replan_is_for_the_six_carriers_of_its_start(oct8):
+    request = tilted_request(oct8, 5, 2.0)        # agent 3 dead, its rod free
+    live = tuple(i for i in range(8) if i != 3)
+    reduced, _, start = reduce(oct8, (3,), request.configuration.agents,
+                               fit_pose(oct8.platform, request.configuration))
+    spare = spares(start, live)
+    assert len(spare) == 1 and not start.carrying[live.index(spare[0])]
+    keep = Replanner(oct8, seed=0, time_limit=30.0)
+    keep.request(request)
+    assert keep.spare_policy == 'keep' and keep.run()[0][1] == live
+    retire = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='retire')
+    retire.request(request)
+    [(record, six, waypoints)] = retire.run()
+    assert record['status'] == 'published' and record['retired'] == list(spare)
+    assert six == tuple(i for i in live if i != spare[0]) and waypoints.n_agents == 6
+    # It starts where the seven stood, the load held by the same six rods.
+    first = waypoints.configurations[0]
+    np.testing.assert_allclose(first.agents, start.agents[start.carrying], atol=1e-9)
+    np.testing.assert_allclose(first.nodes, start.nodes[start.carrying], atol=1e-9)
+    # Once the spare is gone the agents ask for the set with it: that is planned already.
+    retire.request(ReplanRequest(0, tuple(sorted((3, *spare))), request.configuration))
+    assert retire.run() == []
+    with pytest.raises(ValueError):
+        Replanner(oct8, seed=0, spare_policy='drop')
+
+
+def test_in_process_the_spare_retires_and_the_six_carry_the_load_to_the_goal(oct8):
+    plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
+    run = run_inprocess(oct8, plan, seed=0, kills={2: 30},
+                        replanner=Replanner(oct8, 0, spare_policy='retire'))
+    s = run.summary
+    [replan] = [e for e in run.events if e['event'] == 'replan']
+    [spare] = replan['retired']
+    assert replan['status'] == 'published' and list(s['retired']) == [str(spare)]
+    assert [(e['agent'], e['step']) for e in run.events if e['event'] == 'retired'] == \
+        [(spare, 31)]
+    # The others see it gone at the next step and carry on with the plan they have.
+    gone = [e for e in run.events if e['event'] == 'dead' and e['peers'] == [spare]]
+    assert sorted(e['agent'] for e in gone) == [i for i in range(8) if i not in (2, spare)]
+    assert all(e['step'] == 32 for e in gone)
+    assert s['reached'], s
+    assert all(np.array_equal(x[spare], run.truth[31][spare]) for x in run.truth[31:])
