@@ -121,10 +121,12 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
         runs.append({'seed': seed, 'reached': r['reached'], 'reason': r['reason'],
                      'steps': r['steps'], 'takeovers': r['takeovers'],
                      'replans': r['replans'], 'agents_lost': r['agents_lost'],
+                     'retired': r.get('retired', {}),
                      'replan_s': [d.get('planning_s') for d in r['replan_details']],
                      'replan_attempts': [
                          {k: d.get(k) for k in ('requester', 'status', 'planning_s', 'cpu_s',
-                                                'waypoints', 'levelled', 'error') if k in d}
+                                                'waypoints', 'levelled', 'retired', 'error')
+                          if k in d}
                          for d in r['replan_details']],
                      'final_load_error': r['final_load_error'], 'wall_s': r['wall_s'],
                      'load_1min': os.getloadavg()[0]})
