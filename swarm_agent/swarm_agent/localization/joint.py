@@ -444,9 +444,10 @@ class JointEKF:
         anchor's row only the former). H P is one product with H written into a buffer whose
         other entries stay zero (one BLAS call per filter: faster than gathering P's own rows
         and the peers' rows separately, 0.15 against 0.24 ms for 450 filters of 18 states),
-        and S = (H P) H^T + R one more, with H^T a second such buffer (0.07 ms against 0.33 for
-        S assembled from H's structure). Only H's non-zero entries are written, -g_r through
-        strided views of the two buffers.
+        and S = (H P) H^T + R one more, with H^T a second such buffer (0.09 ms, and 0.03 to
+        write H^T, against 0.33 ms for S assembled from H P's columns and H's structure, in a
+        line profile of the study). Only H's non-zero entries are written, -g_r through strided
+        views of the two buffers.
         """
         M, S = self.X.shape[:2]
         p = S - 1
