@@ -12,6 +12,7 @@ JSON with a summary per (planner, batch, k, radius)::
     python bench/bench_planning_batch.py run --planner prm --batch 1 --k 20 --radius inf \
         --seed 0 --out DIR
     python bench/bench_planning_batch.py merge DIR --json docs/figures/planning_batch_fig5.json
+    python bench/bench_planning_batch.py arcs --per-bin 30 --json arcs.json   # by arc length
 
 Each record holds, beside the benchmark's own (solved, wall and CPU time, vertices, arcs,
 way-points, path length, the path's checks), the commit, the load average before and after
@@ -180,6 +181,73 @@ def merge(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The arc-length bins [m in C] of ``arcs``.
+ARC_BINS = (0.0, 1.5, 3.0, 4.5, 6.0, 9.0, 12.0)
+
+
+def arcs(args: argparse.Namespace) -> int:
+    """Connect random way-point pairs by both local planners; success against arc length.
+
+    ``args.vertices`` way-points are sampled (sampler seed ``args.seed``) as the road map
+    samples them; pairs (i, j) are drawn in a random order (seed ``args.seed + 1``) until
+    every length bin (:data:`ARC_BINS`, the road map's distance in C) holds ``args.per_bin``
+    arcs of each connector. Each arc is tried once, the crawl with its own seed.
+    """
+    from swarm_planner.cprm import make_planner, Roadmap
+    from swarm_planner.plan_cli import load
+
+    load0 = os.getloadavg()
+    scenario = load(args.scenario)
+    planner = make_planner(scenario)
+    rm = Roadmap(planner, scenario.field)
+    rm.grow(args.vertices, np.random.default_rng(args.seed))
+    v = len(rm.vertices)
+    pairs = [(i, j) for i in range(v) for j in range(v) if i != j]
+    order = np.random.default_rng(args.seed + 1).permutation(len(pairs))
+    out: list[dict[str, Any]] = []
+    rows = []
+    for connector in ('straight', 'crawl'):
+        count = [0] * (len(ARC_BINS) - 1)
+        for idx in order:
+            i, j = pairs[idx]
+            b = int(np.searchsorted(ARC_BINS, rm._d[i, j], side='right')) - 1
+            if not 0 <= b < len(count) or count[b] >= args.per_bin:
+                continue
+            count[b] += 1
+            t = time.process_time()
+            arc = (planner.arc(rm.vertices[i], rm.vertices[j], np.random.default_rng(int(idx)))
+                   if connector == 'crawl' else
+                   planner.straight_arc(rm.vertices[i], rm.vertices[j]))
+            out.append({'connector': connector, 'pair': [i, j], 'd': float(rm._d[i, j]),
+                        'success': bool(arc.success), 'reason': arc.reason,
+                        'rounds': int(arc.rounds), 'cpu_s': time.process_time() - t})
+            if min(count) >= args.per_bin:
+                break
+        for lo, hi in zip(ARC_BINS[:-1], ARC_BINS[1:]):
+            got = [r for r in out if r['connector'] == connector and lo <= r['d'] < hi]
+            if not got:
+                continue
+            reasons: dict[str, int] = {}
+            for r in got:
+                if not r['success']:
+                    reasons[r['reason']] = reasons.get(r['reason'], 0) + 1
+            rows.append({'connector': connector, 'bin_m': [lo, hi], 'arcs': len(got),
+                         'ok': sum(r['success'] for r in got),
+                         'median_cpu_s': float(np.median([r['cpu_s'] for r in got])),
+                         'max_rounds': max(r['rounds'] for r in got), 'failures': reasons})
+            print(f"{connector} {lo:g}-{hi:g} m: {rows[-1]['ok']}/{len(got)} succeeded, "
+                  f"CPU median {rows[-1]['median_cpu_s']:.3f} s, at most "
+                  f"{rows[-1]['max_rounds']} rounds, failures {reasons}")
+    if args.json is not None:
+        args.json.write_text(json.dumps({
+            'scenario': args.scenario, 'vertices': v, 'seed': args.seed,
+            'per_bin': args.per_bin, 'max_steps': planner.limits.max_steps,
+            'commit': commit(), 'loadavg_before': list(load0),
+            'loadavg_after': list(os.getloadavg()), 'bins': rows, 'arcs': out},
+            indent=1) + '\n', encoding='utf-8')
+    return 0
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)
@@ -199,7 +267,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     both = sub.add_parser('merge', help='merge the records of a directory')
     both.add_argument('dir', type=Path)
     both.add_argument('--json', type=Path)
+    pairs = sub.add_parser('arcs', help='arc success against arc length, both planners')
+    pairs.add_argument('--scenario', default='fig5')
+    pairs.add_argument('--vertices', type=int, default=80)
+    pairs.add_argument('--seed', type=int, default=100)
+    pairs.add_argument('--per-bin', type=int, default=30)
+    pairs.add_argument('--json', type=Path)
     args = parser.parse_args(argv)
+    if args.command == 'arcs' and (args.vertices < 2 or args.per_bin < 1):
+        parser.error('--vertices must be at least 2 and --per-bin at least 1')
     if args.command == 'run' and (args.batch < 1 or args.k < 1 or not args.radius > 0.0
                                   or not args.time_limit > 0.0):
         parser.error('--batch and --k must be at least 1, --radius and --time-limit '
@@ -210,7 +286,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one record or merge them."""
     args = parse_args(argv)
-    return run(args) if args.command == 'run' else merge(args)
+    return {'run': run, 'merge': merge, 'arcs': arcs}[args.command](args)
 
 
 if __name__ == '__main__':
