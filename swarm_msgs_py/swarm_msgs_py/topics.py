@@ -11,13 +11,15 @@
 | ``/planner/waypoints`` | std_msgs/Float64MultiArray | LATCHED | planner -> agents |
 | ``/planner/replan_request`` | std_msgs/Float64MultiArray | REPLAN_REQUEST | agents -> planner |
 | ``/planner/replan`` | std_msgs/Float64MultiArray | LATCHED | planner -> agents |
+| ``/planner/replan_failed`` | std_msgs/Float64MultiArray | LATCHED | planner -> sim |
 | ``/truth/load`` | geometry_msgs/PoseStamped | TRUTH | sim -> recording only |
 | ``/truth/agents`` | geometry_msgs/PoseArray | TRUTH | sim -> recording only |
 
 Agents live in the namespace ``agent_<i>``; between agents travels ONLY the estimate (Sec.
 II-B). After agents died (issue 7), the others ask the planner for a plan without them and
 get it on ``/planner/replan`` (the encodings are :mod:`swarm_planner.degraded`'s). The sim
-listens to both, holding its clock while the swarm waits for the re-plan. The
+listens to both, holding its clock while the swarm waits for the re-plan, and ends the run
+when the planner says on ``/planner/replan_failed`` that no plan will come. The
 truth topics are for evaluation and recording; no agent subscribes to them.
 """
 
@@ -36,6 +38,8 @@ TRUTH_AGENTS = '/truth/agents'
 REPLAN_REQUEST = '/planner/replan_request'
 #: The planner's plan for the agents left (latched, like the way-points).
 REPLAN = '/planner/replan'
+#: The planner's word that a set of dead agents gets no plan: every request failed (latched).
+REPLAN_FAILED = '/planner/replan_failed'
 
 #: Prefix of an agent's namespace: agent i lives in ``/agent_<i>``.
 AGENT_PREFIX = 'agent_'

@@ -528,6 +528,23 @@ class Replanner:
                           waypoints=len(waypoints.configurations))
             return dict(record), live, waypoints
 
+    def exhausted(self, dead: Iterable[int]) -> bool:
+        """Tell whether the set ``dead`` will get no plan: no request of it is left to try.
+
+        True once an attempt for the set has failed and none succeeded, none is running and
+        none is queued, and no further request can come: every agent left has had its attempt
+        (or, without ``retry``, the first attempt was final). An agent that never asks (its
+        belief could not settle) keeps the set open; the sim's hold limit covers that.
+        """
+        dead = tuple(sorted(int(i) for i in dead))
+        with self._lock:
+            mine = [a for a in self.attempts if tuple(a['dead']) == dead]
+            if not mine or dead in self._untried and self._untried[dead] \
+                    or any(a['status'] != 'failed' for a in mine):
+                return False
+            tried = {a['requester'] for a in mine}
+            return not self.retry or tried >= set(live_agents(self.scenario.n_agents, dead))
+
     def run(self) -> list[tuple[dict, tuple[int, ...], Waypoints | None]]:
         """Plan the queued requests until each set has a plan or no request is left."""
         done = []
@@ -606,6 +623,23 @@ def request_from_msg(msg: Float64MultiArray, n_agents: int) -> ReplanRequest:
         raise ContractError('dead', f'expected dead agents other than the requester {who}, '
                             f'got {list(gone)}')
     return ReplanRequest(who, tuple(sorted(gone)), Configuration.from_vector(c))
+
+
+def failure_to_msg(dead: Sequence[int]) -> Float64MultiArray:
+    """Encode the planner's word that the set ``dead`` will get no plan (``REPLAN_FAILED``)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = _dims(('dead', len(dead)))
+    msg.data = [float(i) for i in sorted(dead)]
+    return msg
+
+
+def failure_from_msg(msg: Float64MultiArray, n_agents: int) -> tuple[int, ...]:
+    """Decode and validate a re-plan failure; returns the dead agents' ids, sorted."""
+    sizes, data = _layout(msg, ('dead',))
+    if sizes[0] != data.size or data.size == 0:
+        raise ContractError('layout.dim', f'expected one dimension of at least one dead agent '
+                            f'covering the data, got {sizes} for {data.size} values')
+    return tuple(sorted(_ids(data, n_agents, 'dead')))
 
 
 def plan_to_msg(live: Sequence[int], waypoints: Waypoints) -> Float64MultiArray:

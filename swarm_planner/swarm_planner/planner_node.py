@@ -15,7 +15,9 @@ a time, the least tilted start first, until one gives a plan
 obstacles, the load settled on the rest, Swarm-CPRM to the goal within
 ``replan_time_limit`` seconds of ``replan_clock`` time, CPU by default: on a loaded machine
 wall time is mostly other work's) and publishes it, latched, on ``/planner/replan`` with the
-ids of the agents it is for; later requests for the same set are answered by that plan.
+ids of the agents it is for; later requests for the same set are answered by that plan. When
+every agent left has had its attempt and all failed, it says so, latched, on
+``/planner/replan_failed`` (the set of dead agents), and the sim ends the run (``no_plan``).
 ``spare_policy`` (:data:`swarm_planner.degraded.SPARE_POLICIES`): with ``retire``, a re-plan
 with more than six agents left is for the six carriers of its start, and the agents it
 leaves out let go of their rods and park.
@@ -40,8 +42,8 @@ from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
 from .cprm import make_planner, Roadmap, RoadmapConfig, start_state, goal_state
-from .degraded import (held_goal, plan_to_msg, Replanner, request_from_msg, SPARE_POLICIES,
-                       SPARE_POLICY)
+from .degraded import (failure_to_msg, held_goal, plan_to_msg, Replanner, request_from_msg,
+                       SPARE_POLICIES, SPARE_POLICY)
 
 
 class PlannerNode(Node):
@@ -88,6 +90,8 @@ class PlannerNode(Node):
         self.rejected = 0
         self.pub = self.create_publisher(Float64MultiArray, topics.WAYPOINTS,
                                          topics.LATCHED_QOS)
+        self.failed_pub = self.create_publisher(Float64MultiArray, topics.REPLAN_FAILED,
+                                                topics.LATCHED_QOS)
         self.replan_pub = self.create_publisher(Float64MultiArray, topics.REPLAN,
                                                 topics.LATCHED_QOS)
         self.create_subscription(Float64MultiArray, topics.REPLAN_REQUEST, self._on_request,
@@ -141,6 +145,10 @@ class PlannerNode(Node):
                 self.get_logger().error(f'no plan without agents {list(request.dead)} from '
                                         f'agent {request.requester}\'s belief: '
                                         f'{record["error"]}')
+                if self.replanner.exhausted(request.dead):
+                    self.get_logger().error(f'no plan will come without agents '
+                                            f'{list(request.dead)}: every request failed')
+                    self.failed_pub.publish(failure_to_msg(request.dead))
                 continue
             self.replan_pub.publish(plan_to_msg(live, waypoints))
             self.get_logger().info(f're-planned for agents {list(live)}: '

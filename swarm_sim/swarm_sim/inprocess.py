@@ -17,8 +17,10 @@ re-plan request; the planner node's policy (:class:`swarm_planner.degraded.Repla
 them, and the plan reaches the agents ``replan_delay`` time-steps after the requests (the
 steps that a live sim runs on while the planner plans). A plan that leaves live agents out
 retires them when it arrives (``spare_policy='retire'``): they let go and park, and the others
-notice them gone from their bearings at the next step, as a death. With no kills the run is
-bit for bit the one without them.
+notice them gone from their bearings at the next step, as a death. When every agent left has
+asked and every attempt failed (:meth:`~swarm_planner.degraded.Replanner.exhausted`), nobody
+can move again and the run ends there (``reason='no_plan'``), as the sim node's does. With no
+kills the run is bit for bit the one without them.
 """
 
 from __future__ import annotations
@@ -87,6 +89,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     stranded = [False] * n
     arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
     limit = max_steps or scenario.limits.max_steps
+    no_plan: list[int] | None = None
     out = InProcessRun(summary={})
     shared: dict[int, AgentEstimate] = {
         core.i: core.predict(PlanarStep(core.i, np.zeros(2), 0)) for core in agents}
@@ -116,6 +119,11 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 out.events.append({'event': 'replan', 'step': world.k, **record})
                 if waypoints is not None:
                     arriving.append((world.k + replan_delay, live, waypoints))
+            gone = {tuple(sorted(world.dead)), tuple(sorted({*world.dead, *world.retired}))}
+            no_plan = next((list(d) for d in gone if d and replanner.exhausted(d)), None)
+            if no_plan:      # every request failed: nobody moves again (the sim node's no_plan)
+                out.events.append({'event': 'no_plan', 'step': world.k, 'dead': no_plan})
+                break
         for when, live, waypoints in arriving:
             if when <= world.k:
                 # A plan without some live agents retires them (the sim node's _on_replan):
@@ -154,5 +162,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             break
         world.end_step()
     out.summary = world.summary() if kills else world.world.summary()
+    if no_plan and not out.summary['reached']:
+        out.summary.update(reason='no_plan', no_plan=no_plan)
     out.wall_s = time.perf_counter() - started
     return out

@@ -353,8 +353,9 @@ def main(argv: list[str] | None = None) -> None:
     except (RuntimeError, TimeoutError) as err:
         print(f'run_scenario: {err}', file=sys.stderr)
         raise SystemExit(1) from None
-    print(f"{'reached the goal' if report['reached'] else 'did not reach the goal'} in "
-          f"{report['steps']} steps ({report['wall_s']:.1f} s); bag, report and figures in "
-          f"{report['out']}")
+    outcome = 'reached the goal' if report['reached'] else \
+        f"did not reach the goal ({report['reason']})"
+    print(f"{outcome} in {report['steps']} steps ({report['wall_s']:.1f} s); bag, report and "
+          f"figures in {report['out']}")
     if not report['reached']:
         raise SystemExit(1)

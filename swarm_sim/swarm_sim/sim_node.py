@@ -36,7 +36,9 @@ when it arrives: the same release (:meth:`swarm_sim.faults.FaultWorld.retire`), 
 apart. Fewer than six left, or a load that cannot settle, ends the run (``load_fell``).
 Between two steps the sim holds its clock while the agents left wait for their re-plan (from
 the first request for its set of dead agents until the plan for its live agents is out, at
-most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`).
+most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`). When the planner says
+that no plan will come for the sim's set of dead agents (every request failed), the swarm
+cannot move again and the run ends there (``no_plan``).
 ``drop_probability`` loses each bearings message with that probability (seeded by ``seed``,
 :class:`swarm_agent.faults.Dropper`); the truth is drawn first, so the physics does not
 depend on it. The agents' ``liveness_timeout`` must be well below ``turn_timeout``: a turn
@@ -70,7 +72,8 @@ from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.node_main import run_node
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import ContractError, PlanarStep, STEP_PERIOD_NS, WORLD_FRAME
-from swarm_planner.degraded import plan_from_msg, request_from_msg, retired_agents
+from swarm_planner.degraded import (failure_from_msg, plan_from_msg, request_from_msg,
+                                    retired_agents)
 
 from .faults import FaultWorld, ReplanHold
 from .startup import check_start
@@ -166,6 +169,8 @@ class SimNode(Node):
         subscribe(Float64MultiArray, topics.REPLAN_REQUEST, self._on_replan_request,
                   topics.REPLAN_REQUEST_QOS)
         subscribe(Float64MultiArray, topics.REPLAN, self._on_replan, topics.LATCHED_QOS)
+        subscribe(Float64MultiArray, topics.REPLAN_FAILED, self._on_replan_failed,
+                  topics.LATCHED_QOS)
         self.world_pub.publish(markers.obstacle_markers(self.scenario.obstacles))
 
         self.order: list[int] = []
@@ -179,6 +184,7 @@ class SimNode(Node):
         self.rejected = 0
         self.started_wall = 0.0
         self.done = False
+        self.no_plan: list[int] | None = None   # the dead agents the planner gave up on
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready_timer = self.create_timer(0.02, self._check_ready, clock=steady)
         self._turn_timer = self.create_timer(min(0.1, self.turn_timeout / 4.0),
@@ -302,7 +308,7 @@ class SimNode(Node):
             self._give_turn()
             return
         self.world.end_step()
-        if self.world.reached() or self.world.k >= self.max_steps:
+        if self.world.reached() or self.world.k >= self.max_steps or self.no_plan:
             self._finish()
         elif not self._hold():
             self._begin_step()
@@ -341,6 +347,23 @@ class SimNode(Node):
         self.replan_hold.planned.add(tuple(live))
         if self.held and not self._hold():
             self._begin_step()
+
+    def _on_replan_failed(self, msg: Float64MultiArray) -> None:
+        """End the run if the planner gave up on our set of dead agents (no plan will come)."""
+        try:
+            dead = failure_from_msg(msg, self.n)
+        except ContractError:
+            return
+        gone = {tuple(sorted(self.world.dead)),
+                tuple(sorted({*self.world.dead, *self.world.retired}))}
+        if self.done or dead not in gone:
+            return   # an older set's failure: a plan for the agents left may still come
+        self.no_plan = list(dead)
+        self.get_logger().error(f'step {self.world.k}: no plan will come without agents '
+                                f'{self.no_plan}: the run ends')
+        if self.held:      # between two steps; otherwise the step in progress ends it
+            self.held = False
+            self._finish()
 
     def _on_command(self, i: int, msg: Vector3Stamped, info: dict) -> None:
         if self.done or not self.order or i != self.order[self.position]:
@@ -396,6 +419,8 @@ class SimNode(Node):
         first = np.array(self.turn_first, dtype=bool)
         result = {
             **self.world.summary(),
+            **({'reached': False, 'reason': 'no_plan', 'no_plan': self.no_plan}
+               if self.no_plan and not self.world.reached() else {}),
             'max_steps': self.max_steps,
             'sim_wall_s': time.monotonic() - self.started_wall,
             'turns': len(lat),

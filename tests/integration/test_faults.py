@@ -2,7 +2,8 @@
 
 - an agent process SIGKILLed mid-run: the sim declares it dead by the turn deadline, the
   others see it vanish from their bearings, carry on without it and ask for a re-plan; with
-  six agents the load falls and the run ends at once, saying so;
+  six agents the load falls and the run ends at once, saying so; when every re-plan fails,
+  the planner says so and the run ends there (``no_plan``);
 - a silenced agent: its peers mark it lost, then alive; the lockstep never hangs;
 - a lossy network (``drop``): the run completes, the losses are counted;
 - a foreign node publishing malformed, unknown, far-off estimates at a high rate on the
@@ -125,6 +126,26 @@ def test_with_six_agents_a_death_drops_the_load_and_ends_the_run(
     assert '5 agents left' in report['load_fell']
     assert list(report['agents_lost']) == ['4'] and 10 <= report['steps'] <= 11
     assert 'did not reach the goal' in result.stdout
+
+
+def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_id, tmp_path):
+    out = tmp_path / 'run'
+    result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
+                          str(oct8_plan), '--max-steps', '200', '--fault', 'kill:2@12',
+                          '--liveness-timeout', '1', '--turn-timeout', '3',
+                          '--replan-time-limit', '0.001')   # no search can succeed in 1 ms
+    assert result.returncode == 1, result.stderr[-3000:]
+    report = read_report(out, result)
+    assert report['reached'] is False and report['reason'] == 'no_plan'
+    assert report['no_plan'] == [2] and list(report['agents_lost']) == ['2']
+    # Every agent left asked and every attempt failed; the planner said so and the sim ended
+    # the run between two steps, not at the step limit nor after its longest hold.
+    replans = report['replan_details']
+    assert sorted(r['requester'] for r in replans) == [0, 1, 3, 4, 5, 6, 7]
+    assert all(r['status'] == 'failed' for r in replans)
+    assert report['steps'] <= report['agents_lost']['2']['step'] + 2
+    assert report['replan_hold']['gave_up'] == 0
+    assert 'did not reach the goal (no_plan)' in result.stdout
 
 
 # --- an agent goes silent; a lossy network -------------------------------------------------------

@@ -1,0 +1,95 @@
+"""A re-plan that cannot succeed (issue 7): the planner says so, and the run ends there."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_msgs_py.scenario import load_scenario
+from swarm_msgs_py.types import ContractError, LoadPose
+from swarm_planner.cprm import make_planner
+from swarm_planner.degraded import (failure_from_msg, failure_to_msg, live_agents, Replanner,
+                                    ReplanRequest)
+from swarm_planner.planner_node import load_plan_file
+from swarm_sim.inprocess import run_inprocess
+
+DATA = Path(__file__).resolve().parent.parent / 'data'
+DEAD = (3,)
+
+
+@pytest.fixture(scope='module')
+def oct8():
+    return load_scenario(DATA / 'oct8free.yaml')
+
+
+def request(scenario, requester: int, degrees: float = 2.0) -> ReplanRequest:
+    """A request without agent 3 whose belief holds the load tilted by ``degrees``."""
+    planner = make_planner(scenario)
+    pose = LoadPose.from_euler(scenario.start_pose.position, 0.0, np.deg2rad(degrees), 0.0)
+    s = planner.space.initial_state(pose, np.deg2rad(30.0))
+    return ReplanRequest(requester, DEAD, s.configuration())   # rod 3 is free
+
+
+def test_a_set_is_given_up_only_once_every_agent_left_has_failed(oct8):
+    # A budget of 1 ms: every search runs out before its first arc.
+    replanner = Replanner(oct8, seed=0, time_limit=1e-3)
+    assert not replanner.exhausted(DEAD)                  # nothing asked yet
+    live = live_agents(oct8.n_agents, DEAD)
+    replanner.request(request(oct8, live[0]))
+    assert [r['status'] for r, _, _ in replanner.run()] == ['failed']
+    assert not replanner.exhausted(DEAD)                  # six more may still ask
+    for i in live[1:]:
+        replanner.request(request(oct8, i))
+    assert not replanner.exhausted(DEAD)                  # asked, not yet tried
+    done = replanner.run()
+    assert len(done) == 6 and all(r['status'] == 'failed' for r, _, _ in done)
+    assert replanner.exhausted(DEAD) and replanner.exhausted([3])
+    assert not replanner.exhausted((2,))                  # another set: never asked
+
+
+def test_a_set_with_a_plan_or_an_attempt_left_is_not_given_up(oct8):
+    replanner = Replanner(oct8, seed=0, time_limit=30.0)
+    live = live_agents(oct8.n_agents, DEAD)
+    replanner.request(request(oct8, live[0]))
+    assert [r['status'] for r, _, _ in replanner.run()] == ['published']
+    for i in live[1:]:
+        replanner.request(request(oct8, i))              # answered by that plan
+    assert replanner.run() == [] and not replanner.exhausted(DEAD)
+    # Without retry the first attempt is final, so its failure gives the set up at once.
+    once = Replanner(oct8, seed=0, time_limit=1e-3, retry=False)
+    once.request(request(oct8, live[0]))
+    once.request(request(oct8, live[1]))
+    assert [r['status'] for r, _, _ in once.run()] == ['failed'] and once.exhausted(DEAD)
+
+
+def test_the_failure_message_round_trips_and_rejects_what_is_malformed():
+    assert failure_from_msg(failure_to_msg([5, 2]), 8) == (2, 5)
+    good = failure_to_msg([2])
+    for data, why in (([], 'at least one'), ([8.0], 'agent ids in 0..7'),
+                      ([2.0, 2.0], 'repeated'), ([1.5], 'agent ids')):
+        msg = failure_to_msg([2])
+        msg.data = data
+        msg.layout.dim[0].size = len(data)
+        with pytest.raises(ContractError, match=why):
+            failure_from_msg(msg, 8)
+    good.layout.dim[0].label = 'live'
+    with pytest.raises(ContractError, match='labelled'):
+        failure_from_msg(good, 8)
+
+
+def test_in_process_a_swarm_that_gets_no_plan_ends_the_run_at_once(oct8):
+    plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
+    run = run_inprocess(oct8, plan, seed=3, kills={2: 12}, max_steps=200,
+                        replanner=Replanner(oct8, 3, time_limit=1e-3))
+    assert run.summary['reached'] is False and run.summary['reason'] == 'no_plan'
+    assert run.summary['no_plan'] == [2]
+    replans = [e for e in run.events if e['event'] == 'replan']
+    assert sorted(e['requester'] for e in replans) == live_agents(8, (2,))
+    assert all(e['status'] == 'failed' for e in replans)
+    # The death is noticed at the next step, every request is tried there, and it ends:
+    # not at the step limit, as when the swarm held still for want of a plan.
+    ended = [e for e in run.events if e['event'] == 'no_plan']
+    assert ended == [{'event': 'no_plan', 'step': 13, 'dead': [2]}]
+    assert run.summary['steps'] == 13
