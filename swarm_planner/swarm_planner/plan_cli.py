@@ -112,6 +112,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument('--batch', type=int, default=RoadmapConfig.batch,
                         help='way-points the road map adds each time no candidate path is '
                         f'left (default {RoadmapConfig.batch})')
+    parser.add_argument('--k', type=int, default=RoadmapConfig.k,
+                        help=f'candidate edges per way-point (default {RoadmapConfig.k})')
+    parser.add_argument('--radius', type=float, default=RoadmapConfig.radius,
+                        help='longest candidate edge [m in C]; inf for no bound (default '
+                        f'{RoadmapConfig.radius:g}; docs/RESULTS.md, the connection radius)')
     parser.add_argument('--connector', choices=CONNECTORS, default='crawl',
                         help="'crawl' (Swarm-CPRM) or 'straight' (the PRM baseline)")
     parser.add_argument('--frames', type=int, default=6, help='frames in the PNG (default 6)')
@@ -124,8 +129,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if not args.time_limit > 0.0:
         parser.error('--time-limit must be positive')
-    if args.batch < 1:
-        parser.error('--batch must be at least 1')
+    try:
+        args.roadmap = RoadmapConfig(time_limit=args.time_limit, clock=args.clock,
+                                     batch=args.batch, k=args.k, radius=args.radius)
+    except ValueError as err:
+        parser.error(f'--{err}')   # the message starts with the field's name
     if args.frames < 1:
         parser.error('--frames must be at least 1')
     if not args.inflation >= 0.0:
@@ -150,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'plan: error: {exc}', file=sys.stderr)
         return 2
     planner = make_planner(scenario, inflation=args.inflation)
-    config = RoadmapConfig(time_limit=args.time_limit, clock=args.clock, batch=args.batch)
+    config = args.roadmap
     t0 = time.perf_counter()
     with tqdm(total=round(args.time_limit), unit='s', disable=args.no_progress,
               desc=f'{scenario.name} seed {args.seed}', leave=False) as bar:
@@ -164,7 +172,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     checks = verify_path(planner, result.path, result.pickup_steps) if result.solved else {}
     doc = result_json(scenario, args.seed, result, checks, args.connector)
     doc['inflation'] = args.inflation
-    doc['batch'] = args.batch
+    doc.update(batch=args.batch, k=args.k,
+               radius=args.radius if np.isfinite(args.radius) else None)   # None: no bound
     status = 'solved' if result.solved else f'not solved: {result.reason}'
     print(f'{scenario.name} (seed {args.seed}, {args.connector}): {status}; '
           f'{len(result.waypoints)} way-points, {len(result.path)} configurations, '

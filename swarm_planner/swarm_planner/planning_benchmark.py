@@ -221,6 +221,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument('--batch', type=int, default=RoadmapConfig.batch,
                         help='way-points the road map of cprm and prm adds each time no '
                         f'candidate path is left (default {RoadmapConfig.batch})')
+    parser.add_argument('--k', type=int, default=RoadmapConfig.k,
+                        help=f'candidate edges per way-point (default {RoadmapConfig.k})')
+    parser.add_argument('--radius', type=float, default=RoadmapConfig.radius,
+                        help='longest candidate edge [m in C]; inf for no bound (default '
+                        f'{RoadmapConfig.radius:g}; docs/RESULTS.md, the connection radius)')
     parser.add_argument('--ompl-time-limit', type=float, default=None,
                         help='wall-clock limit for the OMPL planners [s] (default '
                         '--time-limit)')
@@ -239,8 +244,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error('--seeds and --baseline-seeds must be at least 1')
     if not args.time_limit > 0.0:
         parser.error('--time-limit must be positive')
-    if args.batch < 1:
-        parser.error('--batch must be at least 1')
+    try:
+        RoadmapConfig(batch=args.batch, k=args.k, radius=args.radius)
+    except ValueError as err:
+        parser.error(f'--{err}')   # the message starts with the field's name
     if args.ompl_time_limit is not None and not args.ompl_time_limit > 0.0:
         parser.error('--ompl-time-limit must be positive')
     for name in ('json', 'plot'):
@@ -266,12 +273,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     records = []
     for scen, name, seed in tqdm(jobs, disable=args.no_progress, desc='runs'):
         records.append(run_one(scen, name, seed, args.time_limit, args.clock,
-                               args.ompl_time_limit, args.batch))
+                               args.ompl_time_limit, args.batch, args.k, args.radius))
     rows = summarise(records, args.time_limit)
     print(markdown(rows))
     if args.json is not None:
         args.json.write_text(json.dumps({'time_limit': args.time_limit, 'clock': args.clock,
-                                         'batch': args.batch,
+                                         'batch': args.batch, 'k': args.k,
+                                         'radius': args.radius if np.isfinite(args.radius)
+                                         else None,
                                          'ompl_time_limit': args.ompl_time_limit,
                                          'summary': rows, 'runs': records}, indent=1)
                              + '\n', encoding='utf-8')

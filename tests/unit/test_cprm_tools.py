@@ -70,7 +70,10 @@ def test_plan_rejects_bad_input_with_one_line(argv: list[str], message: str,
                                   ['--scenario', 'fig5', '--plot', 'x.jpg'],
                                   ['--scenario', 'fig5', '--json', '/no/such/dir/x.json'],
                                   ['--scenario', 'fig5', '--inflation', '-0.01'],
-                                  ['--scenario', 'fig5', '--batch', '0']])
+                                  ['--scenario', 'fig5', '--batch', '0'],
+                                  ['--scenario', 'fig5', '--k', '0'],
+                                  ['--scenario', 'fig5', '--radius', '0'],
+                                  ['--scenario', 'fig5', '--radius', 'nan']])
 def test_plan_validates_options(argv: list[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         plan_cli.main(argv)
@@ -81,9 +84,12 @@ def test_benchmark_summary_and_table(small: Path, tmp_path: Path) -> None:
     out = tmp_path / 'bench.json'
     assert planning_benchmark.main(['--scenarios', str(small), '--planners', 'prm',
                                     '--seeds', '2', '--time-limit', '10', '--no-progress',
-                                    '--batch', '3', '--json', str(out)]) == 0
+                                    '--batch', '3', '--k', '5', '--radius', 'inf', '--json',
+                                    str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc['batch'] == 3 and all(r['batch'] == 3 for r in doc['runs'])
+    assert doc['k'] == 5 and doc['radius'] is None     # None: no bound
+    assert all(r['k'] == 5 and r['radius'] is None for r in doc['runs'])
     rows = {r['planner']: r for r in doc['summary']}
     assert set(rows) == {'prm'}
     assert rows['prm']['runs'] == 2 and rows['prm']['solved'] == sum(
@@ -119,7 +125,8 @@ def test_benchmark_counts_the_straight_lines_joint_moves_apart(tmp_path: Path) -
     assert png.stat().st_size > 10_000
 
 
-@pytest.mark.parametrize('argv', [['--planners', 'astar'], ['--batch', '0']])
+@pytest.mark.parametrize('argv', [['--planners', 'astar'], ['--batch', '0'], ['--k', '0'],
+                                  ['--radius', '-1']])
 def test_benchmark_rejects_bad_options(argv: list[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         planning_benchmark.main(argv)
