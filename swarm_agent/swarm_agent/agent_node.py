@@ -320,8 +320,9 @@ class AgentNode(Node):
         step = bearings.stamp_ns // STEP_PERIOD_NS
         for j in sorted(gone):
             self._event('retired' if j in self._retired_peers else 'dead', j, step)
+        why = 'retired' if set(gone) <= self._retired_peers else 'they died'
         self.get_logger().warning(f'agents {sorted(gone)} vanished from the bearings at step '
-                                  f'{step}: they died; carrying on without '
+                                  f'{step} ({why}); carrying on without '
                                   f'{sorted(self.sync.dead)}')
         if self.stranded or self.retired:
             return
