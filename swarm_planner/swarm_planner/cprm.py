@@ -233,7 +233,7 @@ class Roadmap:
         self.vertices: list[CState] = []
         self._c = np.zeros((0, 5 * self.space.n))
         self._sides = np.zeros((0, self.space.n), dtype=np.int8)
-        #: The neighbour table: _d[i, j] = :meth:`_distances` (i)[j], grown by a row and a
+        #: The neighbour table: _d[i, j] = :meth:`_distances` (i, j), grown by a row and a
         #: column per way-point (:meth:`add_vertex`), not rebuilt per search.
         self._d = np.zeros((0, 0))
         #: Cached arcs, keyed by (from, to) vertex indices; failures as well.
@@ -251,8 +251,9 @@ class Roadmap:
         v = len(self.vertices) - 1
         d = np.empty((v + 1, v + 1))
         d[:v, :v] = self._d
-        d[v] = self._distances(v)
-        d[:, v] = self._distances_to(v)
+        everyone = slice(None)
+        d[v] = self._distances(v, everyone)
+        d[:, v] = self._distances(everyone, v)
         self._d = d
         return v
 
@@ -296,48 +297,29 @@ class Roadmap:
 
     # -- distances and candidate edges --------------------------------------------------
 
-    def _distances(self, i: int) -> FloatArray:
-        """Return |c_i - c_j| over j, over the congruent copies of c_j that keep the sides.
+    def _distances(self, i: int | slice, j: int | slice) -> FloatArray:
+        """Return |c_i - c_j| over the congruent copies of c_j that keep the sides.
 
-        For a regular polygon, the copies of c_j considered are those that keep every agent on
-        the side of its node it has in c_i (see :meth:`LocalPlanner.congruent_target`); a
-        pair with none is infinitely far.
+        ``i`` and ``j`` are a way-point's index and ``slice(None)`` (every way-point), either
+        way round: a row of the neighbour table, or a column. For a regular polygon, the
+        copies of c_j considered are those that keep every agent on the side of its node it
+        has in c_i (see :meth:`LocalPlanner.congruent_target`); a pair with none is
+        infinitely far.
         """
-        c = self._c
+        c, side = self._c, self._sides
         if not self.planner.symmetric:
-            return np.linalg.norm(c - c[i], axis=1)
+            return np.linalg.norm(c[j] - c[i], axis=-1)
         n = self.space.n
-        agents = c[:, :2 * n].reshape(-1, n, 2)
-        nodes = c[:, 2 * n:].reshape(-1, n, 3)
-        side = self._sides
+        cj = c[j]
+        agents = cj[..., :2 * n].reshape(*cj.shape[:-1], n, 2)
+        nodes = cj[..., 2 * n:].reshape(*cj.shape[:-1], n, 3)
         best = np.full(len(c), np.inf)
         for k in range(n):
-            ok = np.all(np.roll(side, -k, axis=1) == side[i], axis=1)
-            ck = np.concatenate([np.roll(agents, -k, axis=1).reshape(len(c), -1),
-                                 np.roll(nodes, -k, axis=1).reshape(len(c), -1)], axis=1)
-            d = np.linalg.norm(ck - c[i], axis=1)
-            best = np.where(ok, np.minimum(best, d), best)
-        return best
-
-    def _distances_to(self, v: int) -> FloatArray:
-        """Return :meth:`_distances` (j)[v] over j: every way-point's distance to c_v.
-
-        Computed as :meth:`_distances` computes it (the same copies and sides), one column of
-        the neighbour table for the cost of one row.
-        """
-        c = self._c
-        if not self.planner.symmetric:
-            return np.linalg.norm(c[v] - c, axis=1)
-        n = self.space.n
-        agents = c[v, :2 * n].reshape(n, 2)
-        nodes = c[v, 2 * n:].reshape(n, 3)
-        side = self._sides
-        best = np.full(len(c), np.inf)
-        for k in range(n):
-            ok = np.all(np.roll(side[v], -k) == side, axis=1)
-            ck = np.concatenate([np.roll(agents, -k, axis=0).reshape(-1),
-                                 np.roll(nodes, -k, axis=0).reshape(-1)])
-            d = np.linalg.norm(ck - c, axis=1)
+            ok = np.all(np.roll(side[j], -k, axis=-1) == side[i], axis=-1)
+            ck = np.concatenate([np.roll(agents, -k, axis=-2).reshape(*cj.shape[:-1], -1),
+                                 np.roll(nodes, -k, axis=-2).reshape(*cj.shape[:-1], -1)],
+                                axis=-1)
+            d = np.linalg.norm(ck - c[i], axis=-1)
             best = np.where(ok, np.minimum(best, d), best)
         return best
 
@@ -353,7 +335,7 @@ class Roadmap:
             d = self._d[i].copy()
             d[i] = np.inf
             for j in np.argsort(d)[:self.config.k]:
-                if d[j] > self.config.radius:
+                if d[j] > self.config.radius or d[j] == np.inf:   # inf: itself, or no copy
                     break
                 for a, b in ((i, int(j)), (int(j), i)):
                     arc = self.arcs.get((a, b))
