@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from typing import Iterable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -229,6 +230,8 @@ class FaultWorld:
         self.bodies = np.zeros((self.n, 2))
         self.takeovers = 0
         self.fallen = ''                        #: why the load fell (empty: it did not)
+        #: The agents without whom no re-plan will come (:meth:`give_up`; empty: none).
+        self.no_plan: list[int] = []
 
     # --- the deaths ---------------------------------------------------------------------------
 
@@ -335,11 +338,34 @@ class FaultWorld:
             return self.world.configuration()
         return Configuration.from_pose(self.scenario.platform, self.load_pose(), self.agents())
 
+    def replan_sets(self) -> set[tuple[int, ...]]:
+        """Return the sets of agents that the swarm's re-plans are for the swarm without.
+
+        The dead, and the dead with the retired (whom the others see vanish as a death); empty
+        while everybody takes part.
+        """
+        return {s for s in (tuple(sorted(self.dead)),
+                            tuple(sorted({*self.dead, *self.retired}))) if s}
+
+    def give_up(self, dead: Iterable[int]) -> bool:
+        """Record that no plan will come without ``dead``; tell whether that ends this run.
+
+        It does if ``dead`` is one of :meth:`replan_sets` (an older set's failure does not:
+        a plan for the agents left may still come); the summary then says ``no_plan``.
+        """
+        dead = tuple(sorted(int(i) for i in dead))
+        if dead not in self.replan_sets():
+            return False
+        self.no_plan = list(dead)
+        return True
+
     def summary(self) -> dict:
         """Return the run's outcome: the world's, plus the deaths."""
         out = self.world.summary()
         if self.fallen:
             out.update(reached=False, reason='load_fell', load_fell=self.fallen)
+        elif self.no_plan and not out['reached']:
+            out.update(reason='no_plan', no_plan=self.no_plan)
         out['agents_lost'] = {str(k): v for k, v in sorted(self.dead.items())}
         out['retired'] = {str(k): v for k, v in sorted(self.retired.items())}
         out['takeovers'] = self.takeovers

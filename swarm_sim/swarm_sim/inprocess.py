@@ -89,7 +89,6 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     stranded = [False] * n
     arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
     limit = max_steps or scenario.limits.max_steps
-    no_plan: list[int] | None = None
     out = InProcessRun(summary={})
     shared: dict[int, AgentEstimate] = {
         core.i: core.predict(PlanarStep(core.i, np.zeros(2), 0)) for core in agents}
@@ -119,10 +118,9 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 out.events.append({'event': 'replan', 'step': world.k, **record})
                 if waypoints is not None:
                     arriving.append((world.k + replan_delay, live, waypoints))
-            gone = {tuple(sorted(world.dead)), tuple(sorted({*world.dead, *world.retired}))}
-            no_plan = next((list(d) for d in gone if d and replanner.exhausted(d)), None)
-            if no_plan:      # every request failed: nobody moves again (the sim node's no_plan)
-                out.events.append({'event': 'no_plan', 'step': world.k, 'dead': no_plan})
+            if any(replanner.exhausted(d) and world.give_up(d) for d in world.replan_sets()):
+                # Every request failed: nobody moves again (the sim node's no_plan).
+                out.events.append({'event': 'no_plan', 'step': world.k, 'dead': world.no_plan})
                 break
         for when, live, waypoints in arriving:
             if when <= world.k:
@@ -162,7 +160,5 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             break
         world.end_step()
     out.summary = world.summary() if kills else world.world.summary()
-    if no_plan and not out.summary['reached']:
-        out.summary.update(reason='no_plan', no_plan=no_plan)
     out.wall_s = time.perf_counter() - started
     return out

@@ -184,7 +184,6 @@ class SimNode(Node):
         self.rejected = 0
         self.started_wall = 0.0
         self.done = False
-        self.no_plan: list[int] | None = None   # the dead agents the planner gave up on
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ready_timer = self.create_timer(0.02, self._check_ready, clock=steady)
         self._turn_timer = self.create_timer(min(0.1, self.turn_timeout / 4.0),
@@ -308,7 +307,7 @@ class SimNode(Node):
             self._give_turn()
             return
         self.world.end_step()
-        if self.world.reached() or self.world.k >= self.max_steps or self.no_plan:
+        if self.world.reached() or self.world.k >= self.max_steps or self.world.no_plan:
             self._finish()
         elif not self._hold():
             self._begin_step()
@@ -354,13 +353,10 @@ class SimNode(Node):
             dead = failure_from_msg(msg, self.n)
         except ContractError:
             return
-        gone = {tuple(sorted(self.world.dead)),
-                tuple(sorted({*self.world.dead, *self.world.retired}))}
-        if self.done or dead not in gone:
+        if self.done or not self.world.give_up(dead):
             return   # an older set's failure: a plan for the agents left may still come
-        self.no_plan = list(dead)
         self.get_logger().error(f'step {self.world.k}: no plan will come without agents '
-                                f'{self.no_plan}: the run ends')
+                                f'{self.world.no_plan}: the run ends')
         if self.held:      # between two steps; otherwise the step in progress ends it
             self.held = False
             self._finish()
@@ -419,8 +415,6 @@ class SimNode(Node):
         first = np.array(self.turn_first, dtype=bool)
         result = {
             **self.world.summary(),
-            **({'reached': False, 'reason': 'no_plan', 'no_plan': self.no_plan}
-               if self.no_plan and not self.world.reached() else {}),
             'max_steps': self.max_steps,
             'sim_wall_s': time.monotonic() - self.started_wall,
             'turns': len(lat),

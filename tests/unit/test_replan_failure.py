@@ -13,7 +13,9 @@ from swarm_planner.cprm import make_planner
 from swarm_planner.degraded import (failure_from_msg, failure_to_msg, live_agents, Replanner,
                                     ReplanRequest)
 from swarm_planner.planner_node import load_plan_file
+from swarm_sim.faults import FaultWorld
 from swarm_sim.inprocess import run_inprocess
+from swarm_sim.world import SimWorld
 
 DATA = Path(__file__).resolve().parent.parent / 'data'
 DEAD = (3,)
@@ -77,6 +79,21 @@ def test_the_failure_message_round_trips_and_rejects_what_is_malformed():
     good.layout.dim[0].label = 'live'
     with pytest.raises(ContractError, match='labelled'):
         failure_from_msg(good, 8)
+
+
+def test_only_the_failure_for_the_swarms_own_set_ends_the_run(oct8):
+    world = FaultWorld(SimWorld(oct8, np.random.default_rng(1)))
+    free = [int(i) for i in np.flatnonzero(~world.carrying())]
+    assert world.replan_sets() == set() and not world.give_up([free[0]])
+    world.kill(free[0], 'test')
+    world.retire(free[1])
+    assert world.replan_sets() == {(free[0],), tuple(sorted(free))}
+    assert not world.give_up([5 if free[0] != 5 else 6])   # not this swarm's set
+    assert world.summary()['reason'] == 'step_limit' and world.no_plan == []
+    assert world.give_up(reversed(free))                   # the dead with the retired
+    summary = world.summary()
+    assert summary['reason'] == 'no_plan' and summary['no_plan'] == sorted(free)
+    assert summary['reached'] is False
 
 
 def test_in_process_a_swarm_that_gets_no_plan_ends_the_run_at_once(oct8):
