@@ -9,7 +9,8 @@
     .venv/bin/python bench/bench_faults.py repeat --scenario short6 --plan PLAN.json \
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
-        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--spare-policy keep|retire] [--json OUT]
+        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--spare-policy keep|retire] \
+        [--replan-cache DIR] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -27,7 +28,13 @@ take turns run by run; each run records the machine's load average when it ended
 - ``inprocess``: ``kill`` without ROS (:func:`swarm_sim.inprocess.run_inprocess`, no kill:
   the fault-free run): the same cores and the same re-plan policy, no wall-clock deadline
   (a death is noticed at the next step, a re-plan arrives at once), one process; its
-  outcome is bit for bit reproducible.
+  outcome is bit for bit reproducible, but for a re-plan whose search runs to its budget of
+  CPU time (the road map it reaches by then depends on the machine's speed).
+  ``--replan-cache DIR`` keeps each search's outcome in DIR, keyed by its start and seed, and
+  takes it from there when the same search comes again: two versions of the execution (the
+  agents' steps after a death) are then compared on the same re-plans, and a re-run costs no
+  search. The cache knows nothing of the planner's code: give a change to the planner a fresh
+  directory.
 
 A machine loaded by other work slows every run (the deadlines are wall clock: a loaded
 machine may turn a slow message into a lost one); the figures in docs/RESULTS.md say where
@@ -252,10 +259,45 @@ def repeat(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                               for r in runs}) == 1}
 
 
+def cached_replanner(cache: Path):
+    """Return a :class:`~swarm_planner.degraded.Replanner` whose searches are kept in cache."""
+    import hashlib
+    import pickle
+
+    from swarm_planner.cspace import MoveError
+    from swarm_planner.degraded import DegradedError, Replanner
+
+    class CachedReplanner(Replanner):
+        def search(self, planner, reduced, start, seed, record):
+            key = hashlib.sha256(repr((self.scenario.name, reduced.n_agents, seed,
+                                       self.time_limit, self.clock)).encode()
+                                 + np.ascontiguousarray(start.c).tobytes()
+                                 + np.asarray(start.carrying).tobytes()).hexdigest()[:24]
+            path = cache / f'{key}.pkl'
+            if path.exists():
+                outcome, notes = pickle.loads(path.read_bytes())
+                record.update(notes, cached=True)
+            else:
+                notes: dict = {}
+                try:
+                    outcome = super().search(planner, reduced, start, seed, notes)
+                except (DegradedError, MoveError, RuntimeError) as err:
+                    outcome = str(err)            # the attempt records only the message
+                record.update(notes)
+                cache.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(pickle.dumps((outcome, notes)))
+            if isinstance(outcome, str):
+                raise RuntimeError(outcome)
+            return outcome
+
+    return CachedReplanner
+
+
 def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Run each seed in-process, with the kills if any."""
-    from swarm_planner.degraded import Replanner
+    from swarm_planner.degraded import Replanner as Plain
     from swarm_planner.planner_node import load_plan_file
+    Replanner = Plain if args.replan_cache is None else cached_replanner(args.replan_cache)
     from swarm_sim.inprocess import run_inprocess
     scenario = scenarios.load(args.scenario_path)
     plan = load_plan_file(args.plan, scenario.n_agents)
@@ -272,14 +314,16 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'load_fell': s.get('load_fell'), 'retired': s.get('retired'),
                      'replans': [{k: e.get(k) for k in ('dead', 'requester', 'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
-                                                        'retired', 'error')
+                                                        'retired', 'error', 'cached')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
                      'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1], default=int), flush=True)
     reached = [r for r in runs if r['reached']]
-    return {'kills': args.kill or [], 'spare_policy': args.spare_policy, 'runs': runs,
+    return {'kills': args.kill or [], 'spare_policy': args.spare_policy,
+            'replan_cache': None if args.replan_cache is None else str(args.replan_cache),
+            'runs': runs,
             'reached': len(reached), 'of': len(runs),
             'steps_when_reached': [r['steps'] for r in reached],
             'load_fell': sum(r['reason'] == 'load_fell' for r in runs)}
@@ -308,6 +352,8 @@ def main() -> None:
             p.add_argument('--spare-policy', choices=SPARE_POLICIES, default=SPARE_POLICY,
                            help='what a re-plan does with the spare agents (live runs: '
                            'run_scenario --spare-policy, after --extra)')
+            p.add_argument('--replan-cache', type=Path, default=None, metavar='DIR',
+                           help='keep each re-plan search in DIR and reuse it (see above)')
         else:
             p.add_argument('--seed', type=int, default=0)
         if name == 'silence':

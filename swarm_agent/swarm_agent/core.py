@@ -117,13 +117,18 @@ class AgentCore:
         self.last_release = False
         #: Turns in a row spent waiting on the tilt bound (:data:`RECOVER_AFTER`).
         self.tilt_waits = 0
+        #: The estimate this agent last shared (its prediction, Eq. 1): what the peers'
+        #: beliefs hold of it, so its own arrival test holds the same (:meth:`_arrived`).
+        self.shared: AgentEstimate | None = None
+        self._shared_agents = self.belief.agents.copy()
 
     # --- the filter (Sec. III) ---------------------------------------------------------------
 
     def predict(self, step: PlanarStep) -> AgentEstimate:
         """Eq. 1's prediction with d_i; return the estimate to share (stamped like d_i)."""
         self.stamp_ns = step.stamp_ns
-        return self.filter.predict(step.delta, step.stamp_ns)
+        self.shared = self.filter.predict(step.delta, step.stamp_ns)
+        return self.shared
 
     def update(self, bearings: Bearings, peers: dict[int, AgentEstimate]) -> None:
         """Update with Z_i(k) against the peers' shared estimates of the same instant."""
@@ -177,6 +182,10 @@ class AgentCore:
         agents[self.i] = self.filter.estimate().position
         for j, e in peers.items():
             agents[j] = e.position
+        # What every agent's belief holds of the swarm this instant (:meth:`_arrived`).
+        self._shared_agents = agents.copy()
+        if self.shared is not None:
+            self._shared_agents[self.i] = self.shared.position
         try:
             self.belief = self.space.state(agents, self.belief.pose(),
                                            np.flatnonzero(self.belief.carrying))
@@ -222,6 +231,15 @@ class AgentCore:
         return s
 
     def _arrived(self, target: CState) -> bool:
-        """By the belief, every agent stands on its way-point position (ARRIVAL_STEPS)."""
-        gap = np.linalg.norm(self.belief.agents - target.agents, axis=1)
+        """Tell whether every agent stands on its way-point position (ARRIVAL_STEPS).
+
+        Judged on the shared estimates of this instant, this agent's own too (not its
+        updated one, which only it has; nor the belief's agents, which stay put when the
+        estimates do not fit the mechanism): every agent then decides on the same data, and the
+        swarm moves on to the next way-point together. On its own updated position an agent
+        could count the swarm arrived while the others, on the estimate it shared, waited
+        for it, and it headed for the next way-point alone (fig4 after a death: the
+        way-point deadlock of docs/RESULTS.md).
+        """
+        gap = np.linalg.norm(self._shared_agents - target.agents, axis=1)
         return bool(np.all(gap <= ARRIVAL_STEPS * self.scenario.limits.step))

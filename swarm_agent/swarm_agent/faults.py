@@ -216,4 +216,7 @@ class Takeover:
         # reduced core's own entry, which its belief takes like a peer's).
         own = self.full.estimate()
         reduced[self.r] = AgentEstimate(self.r, own.position, own.covariance, own.stamp_ns)
+        shared = self.full.shared
+        self.core.shared = None if shared is None else AgentEstimate(
+            self.r, shared.position, shared.covariance, shared.stamp_ns)
         return self.core.turn(reduced)

@@ -512,8 +512,7 @@ class Replanner:
                 record['retired'] = list(retired)
             planner, margins = replan_planner(self.scenario, reduced, start)
             record['margins'] = margins
-            waypoints = replan(planner, reduced, start, seed, self.time_limit, self.clock,
-                               info=record)
+            waypoints = self.search(planner, reduced, start, seed, record)
         except (DegradedError, MoveError, RuntimeError) as err:
             with self._lock:
                 record.update(status='failed', planning_s=time.monotonic() - tic,
@@ -527,6 +526,11 @@ class Replanner:
                           cpu_s=time.process_time() - cpu,
                           waypoints=len(waypoints.configurations))
             return dict(record), live, waypoints
+
+    def search(self, planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
+               record: dict) -> Waypoints:
+        """Plan one attempt's start with Swarm-CPRM (:func:`replan`), its notes in ``record``."""
+        return replan(planner, reduced, start, seed, self.time_limit, self.clock, info=record)
 
     def exhausted(self, dead: Iterable[int]) -> bool:
         """Tell whether the set ``dead`` will get no plan: no request of it is left to try.

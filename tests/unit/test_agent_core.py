@@ -90,6 +90,40 @@ def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_fu
     assert planner.agent_step(tilted, free, goal).mode == 'wait'    # the bound is back
 
 
+def test_every_agent_judges_the_swarms_arrival_on_the_same_shared_estimates(short6) -> None:
+    """An agent's own arrival test takes the estimate it shared, not its updated one.
+
+    Its peers know it only by what it shared; judged on its updated position, it could
+    count the swarm on the way-point while they wait for it, and head for the next one
+    alone (the way-point deadlock of fig4 after a death, docs/RESULTS.md).
+    """
+    from swarm_msgs_py.types import AgentEstimate, PlanarStep, Waypoints
+    scenario, plan = short6
+    start = plan.configurations[0]
+    # Way-point 1 is the start itself: the swarm stands on it, unless agent 0 does not.
+    plan3 = Waypoints((start, start, plan.configurations[-1]))
+    off = np.array([3.0 * scenario.limits.step, 0.0])     # beyond ARRIVAL_STEPS epsilon
+
+    def turn_all(own_updated, own_shared):
+        cores = [AgentCore(i, scenario) for i in range(2)]
+        for core in cores:
+            core.set_plan(plan3)
+        me, peer = cores
+        me.predict(PlanarStep(0, own_updated - start.agents[0], 1))   # the posterior
+        me.shared = AgentEstimate(0, own_shared, 1e-6 * np.eye(2), 1)  # what went out
+        view = {j: AgentEstimate(j, start.agents[j], 1e-6 * np.eye(2), 1)
+                for j in range(scenario.n_agents)}
+        view[0] = me.shared
+        me.turn({j: e for j, e in view.items() if j != 0})
+        peer.turn({j: e for j, e in view.items() if j != 1})
+        return me.target, peer.target
+
+    # Updated onto the way-point, shared off it: nobody moves on (before: agent 0 alone did).
+    assert turn_all(start.agents[0], start.agents[0] + off) == (1, 1)
+    # Shared on it, updated off it: both move on together.
+    assert turn_all(start.agents[0] + off, start.agents[0]) == (2, 2)
+
+
 def test_a_command_that_lets_go_hands_the_load_over_in_the_sim_before_the_step() -> None:
     """SimWorld.apply(..., release=True): the carrier lets go, the load settles, it steps."""
     from swarm_sim.world import SimWorld

@@ -352,6 +352,45 @@ def test_a_swarm_that_loses_an_agent_in_process_still_reaches_the_goal(oct8):
     assert all(np.array_equal(x[2], run.truth[30][2]) for x in run.truth[30:])
 
 
+def test_the_benchs_replan_cache_reuses_each_search_and_its_failure(
+        oct8, tmp_path, monkeypatch) -> None:
+    """``bench_faults.py inprocess --replan-cache``: a search comes once, then from the cache."""
+    import importlib.util
+
+    import swarm_planner.degraded as degraded
+    spec = importlib.util.spec_from_file_location(
+        'bench_faults', DATA.parent.parent / 'bench' / 'bench_faults.py')
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    cached = bench.cached_replanner(tmp_path)
+    plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
+    first = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=cached(oct8, 0))
+    assert len(list(tmp_path.glob('*.pkl'))) == 1
+
+    def no_search(*args, **kwargs):
+        raise AssertionError('searched again')
+
+    def failed_search(*args, **kwargs):
+        raise RuntimeError('no plan')
+
+    monkeypatch.setattr(degraded.Replanner, 'search', no_search)
+    again = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=cached(oct8, 0))
+    replans = [[e for e in run.events if e['event'] == 'replan'] for run in (first, again)]
+    assert [e.get('cached') for e in replans[0]] == [None]
+    assert [e.get('cached') for e in replans[1]] == [True]
+    assert again.summary == first.summary
+    # A failed search is kept too: the attempt fails again, with the same message.
+    monkeypatch.setattr(degraded.Replanner, 'search', failed_search)
+    failing = bench.cached_replanner(tmp_path / 'failing')(oct8, 0, retry=False)
+    out = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=failing)
+    monkeypatch.setattr(degraded.Replanner, 'search', no_search)
+    again_failing = bench.cached_replanner(tmp_path / 'failing')(oct8, 0, retry=False)
+    out2 = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=again_failing)
+    for run in (out, out2):
+        assert run.summary['reason'] == 'no_plan'
+        assert [e['error'] for e in run.events if e['event'] == 'replan'] == ['no plan']
+
+
 def check_levelling(planner, leg):
     """Assert that a levelling leg is a valid path whose tilt never increases."""
     states = leg.states
