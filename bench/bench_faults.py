@@ -285,7 +285,9 @@ def cached_replanner(cache: Path):
                     outcome = str(err)            # the attempt records only the message
                 record.update(notes)
                 cache.mkdir(parents=True, exist_ok=True)
-                path.write_bytes(pickle.dumps((outcome, notes)))
+                part = path.with_suffix(f'.{os.getpid()}.part')   # whole or not at all
+                part.write_bytes(pickle.dumps((outcome, notes)))
+                part.replace(path)
             if isinstance(outcome, str):
                 raise RuntimeError(outcome)
             return outcome
