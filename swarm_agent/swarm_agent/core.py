@@ -9,7 +9,8 @@ same code. Agent i
 - on its **turn**, forms its belief of the whole configuration from its own estimate and
   the peers' shared ones (the load complies with the agents' estimated motion through the
   constraint model, :class:`swarm_planner.cspace.CSpace`), advances to the next way-point
-  when, by that belief, every agent stands on the current one, and takes Algorithm 1's step
+  when, by the shared estimates of the instant (its own shared one too, so that every agent
+  decides on the same data), every agent stands on the current one, and takes Algorithm 1's step
   toward it (:meth:`swarm_planner.local_planner.LocalPlanner.agent_step`: along zeta_i,
   leashed to the straight line from the previous way-point as the planner planned it,
   crawling on what blocks it, releasing or taking the load when eta > 6), keeping the
