@@ -299,8 +299,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Run each seed in-process, with the kills if any."""
     from swarm_planner.degraded import Replanner as Plain
     from swarm_planner.planner_node import load_plan_file
-    Replanner = Plain if args.replan_cache is None else cached_replanner(args.replan_cache)
     from swarm_sim.inprocess import run_inprocess
+    Replanner = Plain if args.replan_cache is None else cached_replanner(args.replan_cache)
     scenario = scenarios.load(args.scenario_path)
     plan = load_plan_file(args.plan, scenario.n_agents)
     kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
