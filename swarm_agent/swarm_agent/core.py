@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_msgs_py.types import (AgentEstimate, Bearings, CARRYING_AGENTS, PlanarStep, Scenario,
+from swarm_msgs_py.types import (AgentEstimate, Bearings, PlanarStep, Scenario,
                                  Waypoints)
 from swarm_planner.cprm import make_planner, start_state
 from swarm_planner.cspace import CState, MoveError
@@ -56,6 +56,15 @@ INITIAL_SIGMA = 0.005
 #: An agent takes the swarm to be on a way-point when, by its belief, every agent stands
 #: within this many steps epsilon of its place there (the belief rests on estimates).
 ARRIVAL_STEPS = 2.0
+#: The weight of Algorithm 1's rod-shortening term in an agent's own steps (N > 6;
+#: :class:`swarm_planner.local_planner.LocalPlanner`'s ``shortening``; the planner's arcs
+#: keep the printed 1). As printed, a free rod's slack of millimetres weighs nothing against
+#: a way-point distance of decimetres. The slack is what the load falls through when a step
+#: on estimates puts a carrier in tension and it lets go (the sim's rule 6), and the true
+#: load then tilts beyond the beliefs'. fig4 in-process, seeds 0-9, one plan: 9 of 10 reached
+#: with 20 against 7 of 10 with 1; seed 0's free rods hung 4.9 mm slack at the median against
+#: 7.3 (p90 24.6 against 17.8 mm) (docs/RESULTS.md, faults, "Session 7").
+SHORTENING_GAIN = 20.0
 #: After this many turns in a row waiting because its belief tilts the load beyond the bound
 #: (the estimates' errors can put it there, and every step would then be refused), an agent
 #: takes the steps that do not tilt it further (``LocalPlanner.agent_step(recover=True)``).
@@ -68,9 +77,6 @@ RECOVER_AFTER = 3
 #: in-process, seeds 0-4: with half, 3 of 5 runs had steps that the sim blocked as agent
 #: against agent, and 3 of 5 arrived; with the whole, none and 5 of 5 (docs/RESULTS.md).
 AGENT_CLEARANCE = 1.0
-#: A carrier whose support force (per unit of the load's weight) is below minus this is in
-#: tension (the sim's ``LoadSim.tension_tol``).
-TENSION_TOL = 1e-9
 
 
 class AgentCore:
@@ -98,7 +104,8 @@ class AgentCore:
         # The obstacles inflated by the agents' share of the margin of Sec. VI-A: the agent
         # steps on estimates along a plan that kept the whole margin. From the other agents
         # it keeps the whole margin (AGENT_CLEARANCE).
-        self.planner = make_planner(scenario, inflation=scenario.limits.agent_inflation,
+        self.planner = make_planner(scenario, shortening=SHORTENING_GAIN,
+                                    inflation=scenario.limits.agent_inflation,
                                     clearance=AGENT_CLEARANCE * scenario.limits.inflation)
         self.space = self.planner.space
         self.belief: CState = start_state(self.planner, scenario)
@@ -196,40 +203,10 @@ class AgentCore:
                                                      agents - self.belief.agents).state
             except MoveError:
                 pass   # the estimates disagree with the mechanism: keep the last belief
-        if self.n > CARRYING_AGENTS and self.scenario.limits.release_in_tension:
-            self.belief = self._let_go_in_tension(self.belief)
-
-    def _let_go_in_tension(self, s: CState) -> CState:
-        """Let a believed carrier in tension go, as the sim's rods do (eta > 6).
-
-        The rule of :mod:`swarm_sim.load` (rule 6) on the belief: the most stretched
-        carrier hands over to the free rod that goes taut first (the re-solved pose keeps
-        every other free rod in [L, L + dL]; among several, the largest smallest support
-        force); none: it holds. So the belief's carrying set follows the agents' positions
-        as the physics does, instead of only its own history.
-        """
-        for _ in range(self.n):
-            force = np.where(s.carrying, self.space.support_forces(s), np.inf)
-            j = int(np.argmin(force))
-            if not force[j] < -TENSION_TOL:
-                return s
-            best, best_force = None, -np.inf
-            for k in np.flatnonzero(~s.carrying):
-                mask = s.carrying.copy()
-                mask[j], mask[k] = False, True
-                try:
-                    cand = self.space.state(s.agents, s.pose(), np.flatnonzero(mask))
-                except MoveError:
-                    continue
-                if self.space.singular(cand):
-                    continue
-                least = float(np.min(self.space.support_forces(cand)[mask]))
-                if least > best_force:
-                    best, best_force = cand, least
-            if best is None:
-                return s
-            s = best
-        return s
+        if self.space.tension_release:
+            # A believed carrier in tension lets go, as the sim's rods do (the space's rule 5):
+            # the belief's carrying set follows the agents' positions as the physics does.
+            self.belief = self.space.let_go_in_tension(self.belief)
 
     def _arrived(self, target: CState) -> bool:
         """Tell whether every agent stands on its way-point position (ARRIVAL_STEPS).

@@ -18,7 +18,9 @@ A way-point is drawn as a load pose and the agents under it at rod length L:
    twist +-tau_i, tau_i uniform in ``twist`` (default 20-45 deg; straight outward is exactly
    singular, see the calibration note); for N > 6 the weight picks the six carriers and the
    free rods get the length L + e dL, e uniform in ``free_extension``;
-3. rejected if it collides (Sec. V-A), exceeds the tilt bound or has Phi(c) >= Phi_0.
+3. rejected if it collides (Sec. V-A), exceeds the tilt bound or has Phi(c) >= Phi_0, and,
+   where a carrier in tension lets go (``limits.release_in_tension``), if a carrier is in
+   tension: the load would not rest there.
 The inverse kinematics is exact, so the way-points are on G without a projection step.
 
 The search (lazy, incremental)
@@ -197,11 +199,17 @@ class PlanResult:
         return float(np.sum(np.linalg.norm(np.diff(c, axis=0), axis=1)))
 
 
-def make_planner(scenario: Scenario, **world_options: float) -> LocalPlanner:
-    """Build the constraint model, the collision world and the local planner of a scenario."""
-    space = CSpace(scenario.platform, max_substep=scenario.limits.step)
+def make_planner(scenario: Scenario, shortening: float = 1.0,
+                 **world_options: float) -> LocalPlanner:
+    """Build the constraint model, the collision world and the local planner of a scenario.
+
+    ``shortening`` is the local planner's weight of zeta_i's rod-shortening term (1: as
+    printed); ``world_options`` go to :meth:`CollisionWorld.from_scenario`.
+    """
+    space = CSpace(scenario.platform, max_substep=scenario.limits.step,
+                   tension_release=scenario.limits.release_in_tension)
     world = CollisionWorld.from_scenario(scenario, **world_options)
-    return LocalPlanner(space, world, scenario.limits)
+    return LocalPlanner(space, world, scenario.limits, shortening=shortening)
 
 
 class Roadmap:
@@ -281,6 +289,9 @@ class Roadmap:
                                      free_extension=rng.uniform(*cfg.free_extension))
             except MoveError:
                 continue
+            if sp.tension_release and np.min(sp.support_forces(s)[s.carrying]) \
+                    < -sp.tension_tol:
+                continue   # a carrier in tension would let go: the load does not rest here
             if not self.planner.violation(s):
                 return s
         return None
@@ -518,6 +529,21 @@ def holds_load(planner: LocalPlanner, scenario: Scenario) -> bool:
                 and np.all(short <= sp.L + sp.dL + 1e-9))
 
 
+#: A free rod's length at c_0 and c_f (N > 6; by the inverse kinematics, and a re-plan's
+#: goal, :func:`swarm_planner.degraded.held_goal`), L + e dL: e the sampler's largest
+#: (:class:`SamplerConfig`), 9 mm beyond L in fig4. With e = 0.5 (30 mm):
+#: - where a carrier in tension lets go (``limits.release_in_tension``) the load comes down
+#:   onto the free rod that goes taut first, by its slack: fig4's level start (which rests
+#:   on four rods, two carriers at zero force) tilted 17.6 deg in the sim at the first step,
+#:   and with the planner modelling the release no plan left it (seeds 0 and 1: the road
+#:   map full at 400 vertices; docs/RESULTS.md);
+#: - a free agent farther than epsilon from its goal position steps along zeta_i, whose
+#:   -(l_i - L) grad g_i pulls it toward L: it balanced ~12 mm short of a re-plan's goal and
+#:   the arc stalled (fig4 without agent 2, seed 0's settled starts of agents 5 and 7: 0 and
+#:   2 of 12 arcs from way-points within 0.5 m reached the goal; 7 and 4 of 12 with 0.15).
+REST_FREE_EXTENSION = 0.15
+
+
 def start_state(planner: LocalPlanner, scenario: Scenario,
                 twist: float = float(np.deg2rad(30.0))) -> CState:
     """Return c_0: the load's start pose held at L.
@@ -534,13 +560,14 @@ def start_state(planner: LocalPlanner, scenario: Scenario,
                              axis=1)
         carrying = np.argsort(ell)[:CARRYING_AGENTS]
         return sp.state(scenario.start_agents, scenario.start_pose, np.sort(carrying))
-    return sp.initial_state(scenario.start_pose, twist)
+    return sp.initial_state(scenario.start_pose, twist, free_extension=REST_FREE_EXTENSION)
 
 
 def goal_state(planner: LocalPlanner, scenario: Scenario,
                twist: float = float(np.deg2rad(30.0))) -> CState:
     """Return c_f: the goal pose with the agents by the inverse kinematics at L."""
-    return planner.space.initial_state(scenario.goal_pose, twist)
+    return planner.space.initial_state(scenario.goal_pose, twist,
+                                       free_extension=REST_FREE_EXTENSION)
 
 
 def plan_scenario(scenario: Scenario, rng: np.random.Generator,

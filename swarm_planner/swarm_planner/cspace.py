@@ -61,7 +61,8 @@ The local planner's API (issue 5 builds on it)
   the metric). Eq. 7's step is followed by a Newton corrector back onto G (every carrying
   rod at L to 1e-12). About 250 us per move of eps = 1 cm (bench/bench_load.py);
 - ``space.move_agents(state, deltas)``: all agents at once (the sim's turn);
-- ``space.zeta(state, i, v_i)``: Algorithm 1's objective zeta_i = v_i - (l_i - L) grad g_i;
+- ``space.zeta(state, i, v_i, gain)``: Algorithm 1's objective zeta_i = v_i - (l_i - L) grad g_i
+  (its second term weighted by ``gain``);
 - ``space.null_space(state, free_agents)``, ``space.project(V_d, K)`` and
   ``space.step(state, V_d, eps, free_agents)``: Eq. 6-7 for a general desired direction in
   Eq. 5's coordinates (e.g. a motion of the load alone with the agents complying: the
@@ -90,6 +91,14 @@ The same rule as the simulator's load (``swarm_sim.load``), implemented independ
    compression-only mechanism settles on under its weight. No candidate: the move is
    refused (``reason='blocked'``). The contact is located by halving the sub-step (down to
    1/256 of it), so the hand-over happens where the contact does, whatever the step size.
+5. (``tension_release``, the scenario's ``limits.release_in_tension``; the simulator's rule
+   6) A carrier in tension lets go after each sub-step: the load comes down onto the free
+   rod that goes taut first (:meth:`CSpace.let_go_in_tension`), where one can take over;
+   otherwise it holds, as a six-rod platform's rods do. Without this rule the planner's arcs
+   held a carrier in tension in 31% of their configurations (fig4's plan of
+   ``tests/data/fig4_plan.json`` before it, re-populated arc by arc), each of which the sim's
+   load let go of, onto free rods up to 30 mm slack: the true load tilted 17-34 deg against
+   the plan's 4 (docs/RESULTS.md, faults).
 """
 
 from __future__ import annotations
@@ -508,11 +517,17 @@ class CSpace:
     cond_limit : float
         A carrying set whose rod block (dimensionless: rotations scaled by the platform's
         radius) has a condition number above this is singular.
+    tension_release : bool
+        Rule 5 of the module docstring (N > 6; the scenario's ``limits.release_in_tension``):
+        a carrying rod in tension lets go after each sub-step, as the simulator's rods do.
+    tension_tol : float
+        A support force (per unit of the load's weight) below minus this is tension.
     """
 
     def __init__(self, platform: PlatformSpec, *, max_substep: float = 0.01,
                  tol: float = 1e-12, contact_tol: float = 1e-9,
-                 cond_limit: float = 1e8) -> None:
+                 cond_limit: float = 1e8, tension_release: bool = False,
+                 tension_tol: float = 1e-9) -> None:
         self.platform = platform
         self.n = platform.n_agents
         self.b = platform.anchors
@@ -523,6 +538,8 @@ class CSpace:
         self.tol = float(tol)
         self.contact_tol = float(contact_tol)
         self.cond_limit = float(cond_limit)
+        self.tension_release = bool(tension_release) and self.n > CARRYING_AGENTS
+        self.tension_tol = float(tension_tol)
 
     # -- making states ------------------------------------------------------------------
 
@@ -690,15 +707,17 @@ class CSpace:
         rods = state.rods
         return -rods[:, :2] / np.linalg.norm(rods, axis=1)[:, None]
 
-    def zeta(self, state: CState, i: int, v_i: ArrayLike) -> FloatArray:
-        """Algorithm 1's objective zeta_i = v_i - (l_i - L) grad g_i [m], shape (2,).
+    def zeta(self, state: CState, i: int, v_i: ArrayLike, gain: float = 1.0) -> FloatArray:
+        """Algorithm 1's objective zeta_i = v_i - gain (l_i - L) grad g_i [m], shape (2,).
 
         ``v_i`` is pi_i(c^(n) - c^(m)), the way-point difference on agent i's coordinates;
-        the second term shortens a free rod towards L (zero for a carrying rod).
+        the second term shortens a free rod towards L (zero for a carrying rod). ``gain`` 1
+        is Algorithm 1 as printed (:class:`swarm_planner.local_planner.LocalPlanner`'s
+        ``shortening``).
         """
         rods = state.rods[i]
         length = float(np.linalg.norm(rods))
-        return np.asarray(v_i, dtype=float) - (length - self.L) * (-rods[:2] / length)
+        return np.asarray(v_i, dtype=float) - gain * (length - self.L) * (-rods[:2] / length)
 
     def support_forces(self, state: CState) -> FloatArray:
         """Return the carrying rods' forces, per unit of the load's weight, shape (N,).
@@ -922,6 +941,8 @@ class CSpace:
                 return self._substep(self._substep(s, half, single, depth + 1), half,
                                      single, depth + 1)
             moved = self._hand_over(moved)
+            if self.tension_release:
+                moved = self.let_go_in_tension(moved)
             self._check_free(moved)
         if self.singular(moved):
             raise MoveError('singular', 'the move ends where the carrying rods cannot hold '
@@ -995,6 +1016,39 @@ class CSpace:
                                 'can hand the load over', agent=k)
             s = best
         raise MoveError('blocked', 'the hand-overs do not settle')
+
+    def let_go_in_tension(self, s: CState) -> CState:
+        """Rule 5: a carrier in tension lets go; the load settles on the free rod taut first.
+
+        The most stretched carrier j first; of the free rods k, the set S - j + k whose
+        re-solved pose (the load coming down onto rod k) keeps every free rod, j included,
+        in [L, L + dL] and is not singular, and among those the one whose smallest support
+        force is largest. Where no free rod can take over, j holds (as a six-rod platform's
+        rods do). Returns ``s`` itself when no carrier is in tension.
+        """
+        for _ in range(self.n):
+            force = np.where(s.carrying, self.support_forces(s), np.inf)
+            j = int(np.argmin(force))
+            if not force[j] < -self.tension_tol:
+                return s
+            best, best_force = None, -np.inf
+            for k in np.flatnonzero(~s.carrying):
+                mask = s.carrying.copy()
+                mask[j], mask[k] = False, True
+                cand, ok = self._correct(self._make(s.agents, s.position, s.rotation, mask))
+                if not ok or self.singular(cand):
+                    continue
+                ell = cand.rod_lengths[~mask]
+                if np.any(ell < self.L - self.contact_tol) \
+                        or np.any(ell > self.L + self.dL + self.contact_tol):
+                    continue
+                least = float(np.min(self.support_forces(cand)[mask]))
+                if least > best_force:
+                    best, best_force = cand, least
+            if best is None:
+                return s
+            s = best
+        return s
 
     def _check_free(self, s: CState) -> None:
         length = s.rod_lengths

@@ -50,8 +50,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, Cylinder,
                                  finite_array, LoadPose, PlatformSpec, Scenario, Waypoints)
 
-from .cprm import (goal_state, make_planner, PlanResult, Roadmap, RoadmapConfig,
-                   SamplerConfig)
+from .cprm import (goal_state, make_planner, PlanResult, REST_FREE_EXTENSION, Roadmap,
+                   RoadmapConfig, SamplerConfig)
 from .cspace import CState, MoveError
 from .local_planner import Arc, LocalPlanner, sides
 
@@ -60,14 +60,6 @@ from .local_planner import Arc, LocalPlanner, sides
 DEAD_BODY_HEIGHT = 0.05
 #: The agents' twist at the goal [rad] (:func:`swarm_planner.cprm.goal_state`'s default).
 GOAL_TWIST = float(np.deg2rad(30.0))
-#: A free rod's length at the re-plan's goal, L + e dL: e the sampler's largest
-#: (:class:`swarm_planner.cprm.SamplerConfig`), 9 mm beyond L in fig4, within a step epsilon.
-#: A free agent farther than epsilon from its goal position steps along zeta_i, whose
-#: -(l_i - L) grad g_i pulls it toward L: with the initial state's e = 0.5 (30 mm) it
-#: balanced ~12 mm short and the arc stalled (fig4 without agent 2, seed 0's settled starts
-#: of agents 5 and 7: 0 and 2 of 12 arcs from way-points within 0.5 m reached the goal; 7
-#: and 4 of 12 with this).
-GOAL_FREE_EXTENSION = 0.15
 
 
 class DegradedError(ValueError):
@@ -148,7 +140,9 @@ def settle(planner: LocalPlanner, reduced: Scenario) -> CState:
     so the free rods are tried from the shortest, and the first that holds the load with
     every other rod in [L, L + dL] takes over. (Only the shortest was tried before: in fig4,
     kill 2@40, the beliefs of five of the seven agents left could not settle, "rod 0 is
-    shorter than L", and those agents held still for good.)
+    shorter than L", and those agents held still for good.) Where a carrier in tension lets
+    go (the space's ``tension_release``), it does so then, as it would at the sim's next
+    sub-step: the start a re-plan levels and plans from is where the load rests.
 
     Raises
     ------
@@ -164,9 +158,12 @@ def settle(planner: LocalPlanner, reduced: Scenario) -> CState:
     first = None
     for k in candidates:
         try:
-            return sp.state(agents, pose, np.sort(np.append(held, k)))
+            state = sp.state(agents, pose, np.sort(np.append(held, k)))
         except MoveError as err:
             first = first or err
+            continue
+        # Where a carrier in tension lets go, the load comes to rest on the rods it leaves.
+        return sp.let_go_in_tension(state) if sp.tension_release else state
     raise DegradedError(f'the load cannot settle on the agents left ({first})')
 
 
@@ -208,7 +205,7 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
       it ends on the start's carriers and fails (``'branch'``), so Swarm-CPRM detours
       through other way-points.
 
-    Its free rods are :data:`GOAL_FREE_EXTENSION` of dL beyond L, within a step of it.
+    Its free rods are :data:`~swarm_planner.cprm.REST_FREE_EXTENSION` of dL beyond L.
     """
     side = sides(start).astype(float)
     twist = GOAL_TWIST * np.where(side == 0, 1.0, side)
@@ -216,12 +213,20 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     for carrying in (np.flatnonzero(start.carrying), None):
         try:
             goal = space.initial_state(scenario.goal_pose, twist, carrying=carrying,
-                                       free_extension=GOAL_FREE_EXTENSION)
+                                       free_extension=REST_FREE_EXTENSION)
         except MoveError:
             continue
         if not planner.violation(goal):
             return goal
     return goal_state(planner, scenario)
+
+
+#: Swarm-CPRM's budget per re-plan attempt [s of the Replanner's clock]: the first plan's
+#: (the planner node's ``time_limit``). With 60 s, fig4 after a death (kill 2@40, seeds 0
+#: and 5, the agents' steps weighted by ``SHORTENING_GAIN``) ended without a plan: all seven
+#: requests ran out of time; one of them, planned again with other seeds, solved in 42 and
+#: 81 s (docs/RESULTS.md, faults).
+REPLAN_TIME_LIMIT = 120.0
 
 
 #: What a re-plan does with the spare agents, those whose rods are free in its settled start
@@ -391,7 +396,7 @@ class Replanner:
     seed : int
         The re-plans' seeds are ``seed + 1``, ``seed + 2``, ... in the order they are tried.
     time_limit : float
-        Swarm-CPRM's budget per attempt [s].
+        Swarm-CPRM's budget per attempt [s] (default :data:`REPLAN_TIME_LIMIT`).
     clock : {'wall', 'cpu'}
         What the budget counts: by default this process's CPU time (on a machine shared
         with other work, wall time is mostly the others').
@@ -408,7 +413,7 @@ class Replanner:
         and the set with the spares too (the agents ask again once the spares are gone).
     """
 
-    def __init__(self, scenario: Scenario, seed: int, time_limit: float = 60.0,
+    def __init__(self, scenario: Scenario, seed: int, time_limit: float = REPLAN_TIME_LIMIT,
                  clock: str = 'cpu', retry: bool = True, order: str = 'tilt',
                  spare_policy: str = SPARE_POLICY) -> None:
         if order not in ('tilt', 'arrival'):

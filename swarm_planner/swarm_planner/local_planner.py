@@ -11,7 +11,9 @@ step size is equal for all agents) along its objective (Algorithm 1)
 v_i = pi_i(c^(n) - c) the way-point difference on its own two coordinates (taken from the
 current configuration, so that a detour is made good), grad g_i the gradient of its rod length
 on its position; the second term shortens a free rod (l_i > L) towards L and is zero for a
-carrying rod. The other agents hold their positions and the load complies: the constraint
+carrying rod (weighted by ``shortening``: 1 as printed, the planner's arcs; the agents
+stepping on their estimates weight it by :data:`swarm_agent.core.SHORTENING_GAIN`). The
+other agents hold their positions and the load complies: the constraint
 model of :mod:`swarm_planner.cspace` (Eq. 6's projection onto K_G, Eq. 7's step and a
 corrector; every carrying rod at L, the load rigid) gives the load's new pose and, for N > 6,
 the hand-overs that the load's weight decides (a free rod pushed to L takes over from a
@@ -334,11 +336,17 @@ class LocalPlanner:
         Keep the agents within this much [m] of the slowest one's progress along the line
         from c^(m) to c^(n) (:func:`leash_aims`); None: the literal scheme, every agent heads
         for its way-point position from the start (default 10 epsilon).
+    shortening : float
+        The weight of zeta_i's rod-shortening term (default 1: Algorithm 1 as printed; the
+        agents stepping on their estimates use :data:`swarm_agent.core.SHORTENING_GAIN`).
     """
 
     def __init__(self, space: CSpace, world: CollisionWorld, limits: Limits, *,
                  crawl: bool = True, release: bool = True,
-                 crawl_margin: float | None = None, leash: float | None = -1.0) -> None:
+                 crawl_margin: float | None = None, leash: float | None = -1.0,
+                 shortening: float = 1.0) -> None:
+        if not (math.isfinite(shortening) and shortening >= 0.0):
+            raise ValueError(f'shortening must be finite and >= 0, got {shortening}')
         if world.n_agents != space.n:
             raise ValueError(f'the world has {world.n_agents} agents, the platform {space.n}')
         self.space = space
@@ -354,6 +362,7 @@ class LocalPlanner:
         #: contact's tangent); nearer head-on the agent turns round the contact.
         self.slide_min = 0.3
         self.leash = 10.0 * self.eps if leash is not None and leash < 0 else leash
+        self.shortening = float(shortening)
         #: Time-steps without getting closer after which an arc has stalled.
         self.patience = 15
         self.cos_max_tilt = math.cos(limits.max_tilt)
@@ -466,7 +475,7 @@ class LocalPlanner:
         if dist <= self.eps:
             desired = v_i.copy()                   # the last step: exactly onto it
         else:
-            zeta = self.space.zeta(state, i, v_i)
+            zeta = self.space.zeta(state, i, v_i, self.shortening)
             nz = float(np.hypot(zeta[0], zeta[1]))
             desired = self.eps * (zeta / nz if nz > 1e-12 else v_i / dist)
         if self.release and state.carrying[i] and not target.carrying[i]:

@@ -42,8 +42,8 @@ from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
 from .cprm import make_planner, Roadmap, RoadmapConfig, start_state, goal_state
-from .degraded import (failure_to_msg, held_goal, plan_to_msg, Replanner, request_from_msg,
-                       SPARE_POLICIES, SPARE_POLICY)
+from .degraded import (failure_to_msg, held_goal, plan_to_msg, REPLAN_TIME_LIMIT, Replanner,
+                       request_from_msg, SPARE_POLICIES, SPARE_POLICY)
 
 
 class PlannerNode(Node):
@@ -55,7 +55,7 @@ class PlannerNode(Node):
         self.declare_parameter('seed', 0)
         self.declare_parameter('time_limit', 120.0)
         self.declare_parameter('plan_file', '')
-        self.declare_parameter('replan_time_limit', 60.0)
+        self.declare_parameter('replan_time_limit', REPLAN_TIME_LIMIT)
         self.declare_parameter('replan_clock', 'cpu')
         self.declare_parameter('spare_policy', SPARE_POLICY)
         self.declare_parameter('result_path', '')

@@ -39,11 +39,15 @@ def test_each_estimator_carries_the_load_and_localizes(short6, estimator: str) -
     assert np.all(np.isfinite(error))
 
 
-def test_the_belief_lets_a_rod_in_tension_go_as_the_sim_does() -> None:
-    """Rule 6 of swarm_sim.load (eta > 6) on the truth and on an agent's belief agree."""
+def test_the_belief_and_the_planner_let_a_rod_in_tension_go_as_the_sim_does() -> None:
+    """Rule 6 of swarm_sim.load (eta > 6): the truth, an agent's belief and its step agree."""
+    from dataclasses import replace
+
     from swarm_sim.load import LoadSim
     scenario = load_scenario(DATA / 'oct8free.yaml')
+    scenario = replace(scenario, limits=replace(scenario.limits, release_in_tension=True))
     core = AgentCore(0, scenario)
+    assert core.space.tension_release
     start = core.belief
     sim, held = LoadSim(scenario.platform, tension_release=True), LoadSim(scenario.platform)
     s = sim.state(start.agents, start.pose(), start.carriers)
@@ -56,10 +60,15 @@ def test_the_belief_lets_a_rod_in_tension_go_as_the_sim_does() -> None:
         truth, rigid = sim.step(s, d), held.step(s, d)
         assert rigid.carriers == s.carriers               # without rule 6 the rods hold
         let_go += truth.carriers != s.carriers
+        # The belief re-solved on the estimates, then the rule (AgentCore._believe) ...
         belief = core.space.state(rigid.agents, rigid.pose(), rigid.carriers)
-        settled = core._let_go_in_tension(belief)
-        assert settled.carriers == truth.carriers
-        np.testing.assert_allclose(settled.position, truth.position, atol=1e-9)
+        settled = core.space.let_go_in_tension(belief)
+        # ... and the step as the agent plans it (the planner's model applies the rule).
+        start_b = core.space.state(s.agents, s.pose(), s.carriers)
+        stepped = core.space.move_agent(start_b, i, d[i]).state
+        for model in (settled, stepped):
+            assert model.carriers == truth.carriers
+            np.testing.assert_allclose(model.position, truth.position, atol=1e-9)
     assert let_go >= 2
 
 

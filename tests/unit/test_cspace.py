@@ -203,6 +203,9 @@ def test_zeta_shortens_a_free_rod_and_leaves_a_carrying_one_alone():
     assert np.allclose(z, -(s.rod_lengths[k] - L) * space.rod_gradients(s)[k])
     t = space.move_agent(s, k, 0.5 * z).state
     assert t.rod_lengths[k] < s.rod_lengths[k]
+    # The gain weighs the shortening term alone (the way-point term as it is).
+    np.testing.assert_allclose(space.zeta(s, k, v, gain=20.0) - v, 20.0 * z, atol=1e-15)
+    assert np.allclose(space.zeta(s, i_carry, v, gain=20.0), v)
     # The rod gradient on the agent's coordinates matches finite differences.
     h = 1e-7
     for j in range(2):

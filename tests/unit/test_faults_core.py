@@ -5,6 +5,7 @@ reduced mechanism after a death, its messages, the sim's truth when agents die, 
 from __future__ import annotations
 
 from dataclasses import replace
+import json
 from pathlib import Path
 
 import numpy as np
@@ -15,10 +16,10 @@ from swarm_agent.faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeov
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractError, Cylinder,
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
-from swarm_planner.cprm import (goal_state, make_planner, Roadmap, RoadmapConfig,
-                                SamplerConfig, start_state, verify_path)
+from swarm_planner.cprm import (goal_state, make_planner, REST_FREE_EXTENSION, Roadmap,
+                                RoadmapConfig, SamplerConfig, start_state, verify_path)
 from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError, fit_pose,
-                                    GOAL_FREE_EXTENSION, held_goal, level_and_plan,
+                                    held_goal, level_and_plan,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
                                     retired_agents, spares, without_agents)
@@ -410,11 +411,13 @@ def check_levelling(planner, leg):
 
 @pytest.mark.parametrize('agent', [4, 6])
 def test_a_start_beyond_the_tilt_bound_is_levelled_then_planned(oct8, agent):
-    # oct8free with fig4's 4 deg bound: a carrier dies at the deployment and the load, settled
-    # on the free rod, tilts 11-12 deg. The road map refuses such a start; it is levelled
-    # first (the tilt never rising, every configuration checked), and planned from there.
+    # oct8free with fig4's 4 deg bound, its free rods 30 mm slack: a carrier dies at the
+    # deployment and the load, settled on a free rod, tilts 11-12 deg. The road map refuses
+    # such a start; it is levelled first (the tilt never rising, every configuration
+    # checked), and planned from there.
     tight = replace(oct8, limits=replace(oct8.limits, max_tilt=np.deg2rad(4.0)))
-    planner, start = deployment(tight)
+    planner = make_planner(tight)
+    start = planner.space.initial_state(tight.start_pose, np.deg2rad(30.0), free_extension=0.5)
     assert start.carrying[agent]
     reduced, _, settled = reduce(tight, [agent], start.agents, start.pose())
     small, _ = replan_planner(tight, reduced, settled)
@@ -467,7 +470,7 @@ def test_the_replans_goal_has_its_free_rods_within_a_step_of_L(oct8):
     goal = held_goal(planner, oct8, start)
     free = goal.rod_lengths[~goal.carrying]
     L, dL = oct8.platform.rod_length, oct8.platform.rod_slack
-    np.testing.assert_allclose(free, L + GOAL_FREE_EXTENSION * dL, atol=1e-9)
+    np.testing.assert_allclose(free, L + REST_FREE_EXTENSION * dL, atol=1e-9)
     assert np.all(free - L <= oct8.limits.step)
 
 
@@ -490,16 +493,16 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
     dead = sorted(e['agent'] for e in run.events if e['event'] == 'dead')
     assert dead == [0, 1, 3, 4, 5, 6, 7]
     assert [e for e in run.events if e['event'] == 'stranded'] == []
-    # The load sank onto a free rod and tilts: beyond fig4's 4 deg bound in six of the seven
-    # beliefs once settled, though not before. The least tilted settled start is planned
-    # first, and it is admissible (the least tilted belief before settling was not).
+    # The load sank onto a free rod and tilts: beyond fig4's 4 deg bound in two of the seven
+    # beliefs once settled (0.4-7.2 deg; six of seven before the agents kept their free rods
+    # near L). The least tilted settled start is planned first, and it is admissible.
     first = replanner.next_request()
     c = first.configuration
     reduced, planner, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
     assert planner.violation(start) == ''
     assert np.degrees(np.arccos(start.rotation[2, 2])) < 4.0
-    # The starts beyond the bound are levelled (those that pass every other check: two
-    # settle where Phi >= Phi_0, which levelling does not mend).
+    # The starts beyond the bound are levelled (those that pass every other check: a start
+    # where Phi >= Phi_0 is not mended by levelling).
     levelled = 0
     for request in [first] + [r for q in replanner._untried.values() for r in q]:
         c = request.configuration
@@ -514,26 +517,26 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
         assert leg.success, (request.requester, leg.reason)
         check_levelling(small, leg)
         levelled += 1
-    assert levelled == 4
+    assert levelled == 2
 
 
 def test_the_settled_starts_are_levelled_also_along_the_phi_bound():
-    # fig4, seed 6, agent 2 dies carrying at step 40: all seven settled starts tilt 5.9-9.1
-    # deg. Along d n_z / d x_i alone the descent ran onto the Phi bound at ~4 deg in six of
-    # them ('blocked'); turned from it, it goes on along the bound to 2 deg.
+    # fig4, seed 6, agent 2 dies carrying at step 40 (the beliefs of an earlier execution,
+    # recorded: tests/data/fig4_death_requests.json): all seven settled starts tilt 9.1-11.1
+    # deg (5.9-9.1 before the carrier in tension let go). Along d n_z / d x_i alone the
+    # descent ran onto the Phi bound at ~4 deg in six of them ('blocked'); turned from it,
+    # it goes on along the bound to 2 deg.
     fig4 = scenarios.load('fig4')
-    plan = load_plan_file(DATA / 'fig4_plan.json', 8)
-    replanner = Unanswered(fig4, 6)
-    run_inprocess(fig4, plan, seed=6, max_steps=42, kills={2: 40}, replanner=replanner)
-    requests = [r for q in replanner._untried.values() for r in q]
-    assert len(requests) == 7
-    for request in requests:
-        c = request.configuration
+    recorded = json.loads((DATA / 'fig4_death_requests.json').read_text())
+    assert recorded['dead'] == [2] and len(recorded['requests']) == 7
+    for request in recorded['requests']:
+        c = Configuration.from_vector(request['configuration'])
         reduced, _, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
+        assert 9.0 < np.degrees(np.arccos(start.rotation[2, 2])) < 11.2
         small, _ = replan_planner(fig4, reduced, start)
         assert small.violation(start) == 'tilt'
         leg = small.level(start, np.random.default_rng(0))
-        assert leg.success, (request.requester, leg.reason)
+        assert leg.success, (request['requester'], leg.reason)
         check_levelling(small, leg)
 
 

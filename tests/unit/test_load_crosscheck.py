@@ -14,15 +14,17 @@ from swarm_planner.cspace import CSpace, MoveError
 from swarm_sim.load import LoadMoveError, LoadSim
 
 
-def drive(platform, pose, moves, seed, simultaneous=False):
+def drive(platform, pose, moves, seed, simultaneous=False, tension_release=False):
     """Run both models through ``moves`` random agent moves; return the comparison."""
-    sim, space = LoadSim(platform), CSpace(platform)
+    sim = LoadSim(platform, tension_release=tension_release)
+    space = CSpace(platform, tension_release=tension_release)
     a = sim.initial_state(pose)
     b = space.state(a.agents, a.pose(), a.carriers)
     home = a.agents.copy()
     n = platform.n_agents
     rng = np.random.default_rng(seed)
     worst, done, refused, switches = 0.0, 0, 0, 0
+    tensed = 0        # steps that end with a carrier in tension
     for _ in range(moves):
         d = np.zeros((n, 2))
         agents = range(n) if simultaneous else [int(rng.integers(n))]
@@ -49,16 +51,18 @@ def drive(platform, pose, moves, seed, simultaneous=False):
         a, b = a2, b2
         assert np.array_equal(a.carrying, b.carrying)
         assert np.array_equal(a.agents, b.agents)
+        tensed += bool(np.min(space.support_forces(b)[b.carrying]) < -1e-9)
         worst = max(worst, float(np.max(np.abs(a.position - b.position))),
                     float(np.max(np.abs(a.rotation - b.rotation))))
         done += 1
     rods = a.rod_lengths(platform)[a.carrying]
-    return worst, done, refused, switches, float(np.max(np.abs(rods - platform.rod_length)))
+    return (worst, done, refused, switches, float(np.max(np.abs(rods - platform.rod_length))),
+            tensed)
 
 
 def test_six_agents_one_at_a_time_give_the_same_load_pose():
     hexagon = PlatformSpec.regular_polygon(6, 0.25, 0.3)
-    worst, done, refused, _, rod_err = drive(
+    worst, done, refused, _, rod_err, _ = drive(
         hexagon, LoadPose.from_euler([0.0, 0.0, 0.2], 0.3, 0.05, -0.03), 1500, seed=11)
     assert done > 1400
     assert worst < 1e-6
@@ -67,7 +71,7 @@ def test_six_agents_one_at_a_time_give_the_same_load_pose():
 
 def test_eight_agents_hand_over_alike_and_give_the_same_load_pose():
     octagon = PlatformSpec.regular_polygon(8, 0.3, 0.3)
-    worst, done, refused, switches, rod_err = drive(
+    worst, done, refused, switches, rod_err, _ = drive(
         octagon, LoadPose.from_euler([0.0, 0.0, 0.2], 0.3, 0.05, -0.03), 700, seed=12)
     assert done > 600
     assert switches > 20
@@ -75,9 +79,24 @@ def test_eight_agents_hand_over_alike_and_give_the_same_load_pose():
     assert rod_err < 1e-9
 
 
+def test_eight_agents_let_a_rod_in_tension_go_alike():
+    """Rule 6 of the sim, rule 5 of the planner's model: the same sets, poses and refusals."""
+    octagon = PlatformSpec.regular_polygon(8, 0.3, 0.3)
+    pose = LoadPose.from_euler([0.0, 0.0, 0.2], 0.3, 0.05, -0.03)
+    worst, done, refused, switches, rod_err, tensed = drive(octagon, pose, 700, seed=12,
+                                                            tension_release=True)
+    assert done > 600
+    assert switches > 20
+    assert worst < 1e-6
+    assert rod_err < 1e-9
+    # The rule acts: fewer steps end with a carrier in tension than the same moves leave
+    # without it (436 against 470: where no free rod can take over, the carrier holds).
+    assert tensed < drive(octagon, pose, 700, seed=12)[5]
+
+
 def test_simultaneous_moves_give_the_same_load_pose():
     hexagon = PlatformSpec.regular_polygon(6, 0.25, 0.3)
-    worst, done, _, _, _ = drive(
+    worst, done, _, _, _, _ = drive(
         hexagon, LoadPose.from_euler([0.0, 0.0, 0.18], -0.4, -0.04, 0.06), 200, seed=13,
         simultaneous=True)
     assert done > 150

@@ -131,6 +131,37 @@ def test_eight_agents_hand_the_load_over_and_six_always_carry() -> None:
     assert grasped and released
 
 
+def test_the_shortening_gain_turns_a_free_agents_step_toward_its_rod() -> None:
+    """As printed the way-point decides a free agent's step; weighted, its slack does."""
+    sc = scenario(n=8, max_tilt_deg=6.0)
+    printed, weighted = make_planner(sc), make_planner(sc, shortening=20.0)
+    sp = printed.space
+    a = sp.initial_state(LoadPose.from_euler([1.0, 1.0, 0.2]), np.deg2rad(30.0),
+                         free_extension=0.15)
+    b = sp.initial_state(LoadPose.from_euler([1.4, 1.2, 0.2]), np.deg2rad(30.0),
+                         free_extension=0.15)
+    # The free agent whose rod shortens most nearly across its way to the way-point.
+    free = np.flatnonzero(~a.carrying)
+    across = [abs(float(-sp.rod_gradients(a)[k] @ (b.agents[k] - a.agents[k])))
+              / np.linalg.norm(b.agents[k] - a.agents[k]) for k in free]
+    k = int(free[int(np.argmin(across))])
+    v = b.agents[k] - a.agents[k]
+    shorten = -sp.rod_gradients(a)[k]                   # where the rod gets shorter
+    steps = {}
+    for name, planner in (('printed', printed), ('weighted', weighted)):
+        step = planner.agent_step(a, k, b)
+        assert step.mode == 'advance'
+        steps[name] = step
+    cos = {name: float(st.delta @ v) / (np.linalg.norm(st.delta) * np.linalg.norm(v))
+           for name, st in steps.items()}
+    assert cos['printed'] > 0.999                       # 9 mm of slack against 0.45 m
+    assert cos['weighted'] < 0.97                       # 20 x 9 mm against 0.45 m
+    assert steps['weighted'].delta @ shorten > steps['printed'].delta @ shorten
+    assert (steps['weighted'].state.rod_lengths[k] < steps['printed'].state.rod_lengths[k])
+    with pytest.raises(ValueError, match='shortening must be finite and >= 0, got -1.0'):
+        make_planner(sc, shortening=-1.0)
+
+
 def test_approach_brings_scattered_agents_round_obstacles_to_their_grasp() -> None:
     start_agents = np.array([[0.3, 0.3], [0.6, 0.25], [0.9, 0.3], [0.3, 0.6], [0.6, 0.6],
                              [0.9, 0.65]])
