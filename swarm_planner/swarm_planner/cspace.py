@@ -997,20 +997,7 @@ class CSpace:
             k = int(np.argmax(depth))
             if depth[k] <= self.contact_tol:
                 return s
-            best, best_force = None, -np.inf
-            for j in np.flatnonzero(s.carrying):
-                mask = s.carrying.copy()
-                mask[j], mask[k] = False, True
-                cand, ok = self._correct(self._make(s.agents, s.position, s.rotation, mask))
-                if not ok or self.singular(cand):
-                    continue
-                ell = cand.rod_lengths[~mask]
-                if np.any(ell < self.L - self.contact_tol) \
-                        or np.any(ell > self.L + self.dL + self.contact_tol):
-                    continue
-                force = float(np.min(self.support_forces(cand)[mask]))
-                if force > best_force:
-                    best, best_force = cand, force
+            best = self._best_swap(s, [(int(j), k) for j in np.flatnonzero(s.carrying)])
             if best is None:
                 raise MoveError('blocked', f'rod {k} would be shorter than L and no carrier '
                                 'can hand the load over', agent=k)
@@ -1031,24 +1018,34 @@ class CSpace:
             j = int(np.argmin(force))
             if not force[j] < -self.tension_tol:
                 return s
-            best, best_force = None, -np.inf
-            for k in np.flatnonzero(~s.carrying):
-                mask = s.carrying.copy()
-                mask[j], mask[k] = False, True
-                cand, ok = self._correct(self._make(s.agents, s.position, s.rotation, mask))
-                if not ok or self.singular(cand):
-                    continue
-                ell = cand.rod_lengths[~mask]
-                if np.any(ell < self.L - self.contact_tol) \
-                        or np.any(ell > self.L + self.dL + self.contact_tol):
-                    continue
-                least = float(np.min(self.support_forces(cand)[mask]))
-                if least > best_force:
-                    best, best_force = cand, least
+            best = self._best_swap(s, [(j, int(k)) for k in np.flatnonzero(~s.carrying)])
             if best is None:
                 return s
             s = best
         return s
+
+    def _best_swap(self, s: CState, swaps: list[tuple[int, int]]) -> CState | None:
+        """Return where the load settles when carrier j leaves and rod k takes over.
+
+        Of the swaps (j, k) whose pose re-solved on S - j + k is not singular and keeps every
+        free rod in [L, L + dL], the one whose smallest support force is largest (the
+        weight's choice; the first such in the given order); None if none is.
+        """
+        best, best_force = None, -np.inf
+        for j, k in swaps:
+            mask = s.carrying.copy()
+            mask[j], mask[k] = False, True
+            cand, ok = self._correct(self._make(s.agents, s.position, s.rotation, mask))
+            if not ok or self.singular(cand):
+                continue
+            ell = cand.rod_lengths[~mask]
+            if np.any(ell < self.L - self.contact_tol) \
+                    or np.any(ell > self.L + self.dL + self.contact_tol):
+                continue
+            force = float(np.min(self.support_forces(cand)[mask]))
+            if force > best_force:
+                best, best_force = cand, force
+        return best
 
     def _check_free(self, s: CState) -> None:
         length = s.rod_lengths
