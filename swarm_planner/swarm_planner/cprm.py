@@ -376,15 +376,29 @@ class Roadmap:
         return self.arcs[key]
 
     def _keep_progress(self, a: int, arc: Arc) -> None:
-        """Add a failed arc's best configuration as a way-point, reached by its first part."""
+        """Add a failed arc's best configuration as a way-point, reached by its first part.
+
+        The best, that is, among those whose free rods hang no longer than a sampled
+        way-point's (``sampler.free_extension``): the swarm comes to rest on a way-point, and
+        a load let go of falls through the slack of the free rod that catches it. A crawl's
+        free rods hang anywhere in (L, L + dL]; kept as they were, they gave fig4's re-plans
+        way-points with a free rod at L + 0.58 dL (kill 2@40, seed 0; docs/RESULTS.md,
+        faults, "Session 8").
+        """
         if arc.best <= 0 or len(self.vertices) >= self.config.max_vertices:
             return
-        end = arc.states[arc.best]
+        longest = self.space.L + self.sampler.free_extension[1] * self.space.dL + 1e-9
+        best = next((k for k in range(arc.best, 0, -1)
+                     if np.all(arc.states[k].rod_lengths[~arc.states[k].carrying] <= longest)),
+                    0)
+        if best == 0:
+            return
+        end = arc.states[best]
         if np.linalg.norm(end.c - arc.states[0].c) < self.config.extend:
             return
         v = self.add_vertex(end)
-        head = [e for e in arc.events if e.index <= arc.best]
-        self.arcs[(a, v)] = Arc(True, '', arc.states[:arc.best + 1], head, 0,
+        head = [e for e in arc.events if e.index <= best]
+        self.arcs[(a, v)] = Arc(True, '', arc.states[:best + 1], head, 0,
                                 arc.rounds, arc.moves)
 
     # -- the query ----------------------------------------------------------------------

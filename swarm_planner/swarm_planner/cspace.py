@@ -61,8 +61,8 @@ The local planner's API (issue 5 builds on it)
   the metric). Eq. 7's step is followed by a Newton corrector back onto G (every carrying
   rod at L to 1e-12). About 250 us per move of eps = 1 cm (bench/bench_load.py);
 - ``space.move_agents(state, deltas)``: all agents at once (the sim's turn);
-- ``space.zeta(state, i, v_i, gain)``: Algorithm 1's objective zeta_i = v_i - (l_i - L) grad g_i
-  (its second term weighted by ``gain``);
+- ``space.zeta(state, i, v_i, gain, rest)``: Algorithm 1's objective zeta_i = v_i - (l_i - L)
+  grad g_i (its second term weighted by ``gain``, shortening to ``rest`` instead of L);
 - ``space.null_space(state, free_agents)``, ``space.project(V_d, K)`` and
   ``space.step(state, V_d, eps, free_agents)``: Eq. 6-7 for a general desired direction in
   Eq. 5's coordinates (e.g. a motion of the load alone with the agents complying: the
@@ -707,17 +707,21 @@ class CSpace:
         rods = state.rods
         return -rods[:, :2] / np.linalg.norm(rods, axis=1)[:, None]
 
-    def zeta(self, state: CState, i: int, v_i: ArrayLike, gain: float = 1.0) -> FloatArray:
+    def zeta(self, state: CState, i: int, v_i: ArrayLike, gain: float = 1.0,
+             rest: float | None = None) -> FloatArray:
         """Algorithm 1's objective zeta_i = v_i - gain (l_i - L) grad g_i [m], shape (2,).
 
         ``v_i`` is pi_i(c^(n) - c^(m)), the way-point difference on agent i's coordinates;
         the second term shortens a free rod towards L (zero for a carrying rod). ``gain`` 1
         is Algorithm 1 as printed (:class:`swarm_planner.local_planner.LocalPlanner`'s
-        ``shortening``).
+        ``shortening``). ``rest`` [m] replaces L as the length the term shortens to (a rod
+        already shorter is left alone): the local planner's near a way-point that holds the
+        rod longer (:meth:`~swarm_planner.local_planner.LocalPlanner.rest_length`).
         """
         rods = state.rods[i]
         length = float(np.linalg.norm(rods))
-        return np.asarray(v_i, dtype=float) - gain * (length - self.L) * (-rods[:2] / length)
+        excess = max(length - (self.L if rest is None else float(rest)), 0.0)
+        return np.asarray(v_i, dtype=float) - gain * excess * (-rods[:2] / length)
 
     def support_forces(self, state: CState) -> FloatArray:
         """Return the carrying rods' forces, per unit of the load's weight, shape (N,).

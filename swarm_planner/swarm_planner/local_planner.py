@@ -475,7 +475,8 @@ class LocalPlanner:
         if dist <= self.eps:
             desired = v_i.copy()                   # the last step: exactly onto it
         else:
-            zeta = self.space.zeta(state, i, v_i, self.shortening)
+            zeta = self.space.zeta(state, i, v_i, self.shortening,
+                                   rest=self.rest_length(state, i, target))
             nz = float(np.hypot(zeta[0], zeta[1]))
             desired = self.eps * (zeta / nz if nz > 1e-12 else v_i / dist)
         if self.release and state.carrying[i] and not target.carrying[i]:
@@ -497,6 +498,26 @@ class LocalPlanner:
                 if moved is not None:
                     return self._released(moved, s2, i, j, why)
         return AgentStep(i, 'wait', np.zeros(2), reason=why)
+
+    def rest_length(self, state: CState, i: int, target: CState) -> float:
+        """Return the rod length that zeta_i's shortening term shortens agent i's rod to [m].
+
+        L, as printed, except near a way-point that holds the rod longer, l_i^(n) > L (an
+        arc ends with whichever six rods carry and the others hanging as they are, so a
+        re-plan's way-points can hold a free rod anywhere in (L, L + dL]): within
+        l_i^(n) - L + epsilon of its way-point position, l_i^(n). Toward L alone the term
+        balances v_i short of such a way-point, the farther the larger the gain (the
+        shortening term's excess grows as v_i shrinks), and the agent steps to and fro there:
+        fig4 after a death, a way-point at L + 0.59 dL held agent 7 33 mm short of it with
+        the agents' gain of 20, and the swarm never counted it arrived. That equilibrium lies
+        within l_i^(n) - L of the way-point (each step changes l_i by at most its length),
+        so the zone takes the agent in; inside it zeta_i = (I + gain grad g_i grad g_i^T) v_i
+        to first order, which heads for the way-point.
+        """
+        rest = float(np.linalg.norm(target.rods[i]))
+        near = float(np.linalg.norm(target.agents[i] - state.agents[i])) \
+            <= rest - self.space.L + self.eps
+        return rest if near and rest > self.space.L else self.space.L
 
     def _released(self, step: AgentStep, settled: CState, i: int, j: int, why: str
                   ) -> AgentStep:

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from swarm_msgs_py.geometry import tilt
-from swarm_msgs_py.types import Cylinder
+from swarm_msgs_py.types import Cylinder, LoadPose
 from swarm_planner.cprm import (goal_state, make_planner, plan_scenario, Roadmap,
                                 RoadmapConfig, SamplerConfig, start_state)
+from swarm_planner.local_planner import Arc
 from swarm_planner_problems import check_path, scenario
 
 #: A row of low cylinders across the way (the load passes over, the agents weave through).
@@ -142,6 +143,25 @@ def test_failed_arcs_leave_the_candidate_graph() -> None:
     assert (a, b) not in rm.candidate_edges()
     rm.arcs[(a, b)].success = True
     assert (a, b) in rm.candidate_edges()
+
+
+def test_a_failed_arcs_kept_progress_rests_on_short_free_rods() -> None:
+    """The kept way-point is the best one whose free rods hang as short as a sampled one's."""
+    sc = scenario(n=8, max_tilt_deg=6.0)
+    planner = make_planner(sc)
+    sp = planner.space
+    rm = Roadmap(planner, sc.field)
+    at = [sp.initial_state(LoadPose.from_euler([x, 1.0, 0.2]), np.deg2rad(30.0),
+                           free_extension=e)
+          for x, e in ((0.8, 0.1), (1.2, 0.1), (1.3, 0.6), (1.4, 0.6))]
+    rm.add_vertex(at[0])
+    # The crawl came nearest its target at the last configuration, its free rods at 0.6 dL.
+    rm._keep_progress(0, Arc(False, 'stalled', at, [], 0, 3, 3, best=3))
+    assert len(rm.vertices) == 2 and rm.vertices[1] is at[1]
+    assert rm.arcs[(0, 1)].success and rm.arcs[(0, 1)].states == at[:2]
+    # None short enough: nothing is kept.
+    rm._keep_progress(0, Arc(False, 'stalled', [at[0]] + at[2:], [], 0, 2, 2, best=2))
+    assert len(rm.vertices) == 2
 
 
 def test_straight_line_arc_collides_where_the_crawl_gets_through() -> None:

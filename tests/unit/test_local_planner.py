@@ -162,6 +162,38 @@ def test_the_shortening_gain_turns_a_free_agents_step_toward_its_rod() -> None:
         make_planner(sc, shortening=-1.0)
 
 
+def test_a_free_agent_reaches_a_way_point_that_holds_its_rod_long() -> None:
+    """Shortening toward L alone, the weighted term stops a free agent short of such a
+    way-point (it steps to and fro there); toward the way-point's own length, it arrives."""
+    sc = scenario(n=8, max_tilt_deg=6.0)
+    weighted = make_planner(sc, shortening=20.0)
+    sp = weighted.space
+    b = sp.initial_state(LoadPose.from_euler([1.2, 1.2, 0.2]), np.deg2rad(30.0),
+                         free_extension=0.6)                  # free rods at L + 36 mm
+    k = int(np.flatnonzero(~b.carrying)[0])
+    shorten = -sp.rod_gradients(b)[k]
+    a = sp.move_agent(b, k, 0.04 * shorten / np.linalg.norm(shorten)).state
+    assert not a.carrying[k] and sp.L < a.rod_lengths[k] < b.rod_lengths[k] - 0.02
+    v = b.agents[k] - a.agents[k]
+    # Toward L, 20 x the rod's excess outweighs the 40 mm left: zeta points away from it.
+    assert sp.zeta(a, k, v, 20.0) @ v < 0.0
+    assert weighted.rest_length(a, k, b) == pytest.approx(b.rod_lengths[k])
+    s = a
+    for _ in range(10):
+        step = weighted.agent_step(s, k, b)
+        if step.mode == 'arrived':
+            break
+        assert step.mode == 'advance'
+        assert np.linalg.norm(b.agents[k] - step.state.agents[k]) \
+            < np.linalg.norm(b.agents[k] - s.agents[k])      # every step gets closer
+        s = step.state
+    assert step.mode == 'arrived'
+    np.testing.assert_allclose(s.agents[k], b.agents[k], atol=1e-12)
+    # Far from its way-point the term shortens to L, as printed.
+    far = sp.move_agent(b, k, 0.1 * shorten / np.linalg.norm(shorten)).state
+    assert weighted.rest_length(far, k, b) == sp.L
+
+
 def test_approach_brings_scattered_agents_round_obstacles_to_their_grasp() -> None:
     start_agents = np.array([[0.3, 0.3], [0.6, 0.25], [0.9, 0.3], [0.3, 0.6], [0.6, 0.6],
                              [0.9, 0.65]])
