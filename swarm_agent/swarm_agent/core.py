@@ -63,7 +63,9 @@ ARRIVAL_STEPS = 2.0
 #: on estimates puts a carrier in tension and it lets go (the sim's rule 6), and the true
 #: load then tilts beyond the beliefs'. fig4 in-process, seeds 0-9, one plan: 9 of 10 reached
 #: with 20 against 7 of 10 with 1; seed 0's free rods hung 4.9 mm slack at the median against
-#: 7.3 (p90 24.6 against 17.8 mm) (docs/RESULTS.md, faults, "Session 7").
+#: 7.3 (p90 24.6 against 17.8 mm) (docs/RESULTS.md, faults, "Session 7"). Near a way-point
+#: that holds the rod longer the term shortens to that length instead, or the agent stops
+#: short of it (``LocalPlanner.rest_length``; "Session 8").
 SHORTENING_GAIN = 20.0
 #: After this many turns in a row waiting because its belief tilts the load beyond the bound
 #: (the estimates' errors can put it there, and every step would then be refused), an agent
