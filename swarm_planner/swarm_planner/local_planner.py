@@ -502,9 +502,10 @@ class LocalPlanner:
     def rest_length(self, state: CState, i: int, target: CState) -> float:
         """Return the rod length that zeta_i's shortening term shortens agent i's rod to [m].
 
-        L, as printed, except near a way-point that holds the rod longer, l_i^(n) > L (an
-        arc ends with whichever six rods carry and the others hanging as they are, so a
-        re-plan's way-points can hold a free rod anywhere in (L, L + dL]): within
+        L, as printed, except near a way-point that holds the rod longer, l_i^(n) > L (a
+        way-point's free rods hang anywhere in (L, L + dL]: a re-plan's start is where the
+        swarm stood at the death, and a failed crawl's kept progress held them as they hung
+        before :meth:`~swarm_planner.cprm.Roadmap._keep_progress` chose short ones): within
         l_i^(n) - L + epsilon of its way-point position, l_i^(n). Toward L alone the term
         balances v_i short of such a way-point, the farther the larger the gain (the
         shortening term's excess grows as v_i shrinks), and the agent steps to and fro there:
