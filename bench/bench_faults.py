@@ -19,7 +19,10 @@ differs between runs. ``--scenario`` takes a shipped name or a path (``tests/dat
 take turns run by run; each run records the machine's load average when it ended.
 
 - ``kill``: per seed, a run with the kills; reports how often the load reaches the goal,
-  the steps, the take-overs, the re-plans and how the deaths were detected.
+  the steps, the take-overs, the re-plans and how the deaths were detected. A run that left
+  no report counts as a miss (``reason: 'run_failed'``, with the error): e.g. one longer than
+  ``run_scenario``'s ``--timeout`` (600 s; a fig4 run with a death can take longer: pass
+  ``--extra --timeout 3000``).
 - ``silence``: the same seed without and with the silence; plots the silent agent's
   standard deviation sqrt(trace P / 2) over time (in the window from the estimates it did not
   share, which it records) and everybody's mean estimation error, both runs.
@@ -123,8 +126,16 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     faults = [x for k in args.kill for x in ('--fault', f'kill:{k}')]
     runs = []
     for seed in seeds_from(args.seeds):
-        r = live_run(args.scenario_path, args.plan, seed, work / f'kill-{seed}', *faults,
-                     *args.extra)
+        try:
+            r = live_run(args.scenario_path, args.plan, seed, work / f'kill-{seed}', *faults,
+                         *args.extra)
+        except RuntimeError as err:
+            # No report (the run went past run_scenario's --timeout, say): the seed is a
+            # miss with its reason, and the other seeds still run.
+            runs.append({'seed': seed, 'reached': False, 'reason': 'run_failed',
+                         'error': str(err), 'load_1min': os.getloadavg()[0]})
+            print(json.dumps(runs[-1]), flush=True)
+            continue
         runs.append({'seed': seed, 'reached': r['reached'], 'reason': r['reason'],
                      'steps': r['steps'], 'takeovers': r['takeovers'],
                      'replans': r['replans'], 'agents_lost': r['agents_lost'],
