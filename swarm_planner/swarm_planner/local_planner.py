@@ -509,11 +509,13 @@ class LocalPlanner:
         l_i^(n) - L + epsilon of its way-point position, l_i^(n). Toward L alone the term
         balances v_i short of such a way-point, the farther the larger the gain (the
         shortening term's excess grows as v_i shrinks), and the agent steps to and fro there:
-        fig4 after a death, a way-point at L + 0.59 dL held agent 7 33 mm short of it with
-        the agents' gain of 20, and the swarm never counted it arrived. That equilibrium lies
-        within l_i^(n) - L of the way-point (each step changes l_i by at most its length),
-        so the zone takes the agent in; inside it zeta_i = (I + gain grad g_i grad g_i^T) v_i
-        to first order, which heads for the way-point.
+        fig4 after a death, a way-point at L + 0.59 dL (35 mm of slack) held agent 7 40 mm
+        short of it with the agents' gain of 20, and the swarm never counted it arrived.
+        Approaching along the rod the balance lies e gain / (1 + gain h) short (e the
+        way-point's slack, h the rod's horizontal share, about 0.7), so for a large gain it
+        can lie up to e / h away, somewhat beyond this zone (whether that happened in the
+        runs of docs/RESULTS.md, "Session 8", was not checked). Inside the zone, zeta_i =
+        (I + gain grad g_i grad g_i^T) v_i to first order, which heads for the way-point.
         """
         rest = float(np.linalg.norm(target.rods[i]))
         near = float(np.linalg.norm(target.agents[i] - state.agents[i])) \
