@@ -289,8 +289,7 @@ class Roadmap:
                                      free_extension=rng.uniform(*cfg.free_extension))
             except MoveError:
                 continue
-            if sp.tension_release and np.min(sp.support_forces(s)[s.carrying]) \
-                    < -sp.tension_tol:
+            if sp.tension_release and sp.in_tension(s) is not None:
                 continue   # a carrier in tension would let go: the load does not rest here
             if not self.planner.violation(s):
                 return s

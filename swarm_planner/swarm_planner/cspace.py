@@ -1018,15 +1018,20 @@ class CSpace:
         rods do). Returns ``s`` itself when no carrier is in tension.
         """
         for _ in range(self.n):
-            force = np.where(s.carrying, self.support_forces(s), np.inf)
-            j = int(np.argmin(force))
-            if not force[j] < -self.tension_tol:
+            j = self.in_tension(s)
+            if j is None:
                 return s
             best = self._best_swap(s, [(j, int(k)) for k in np.flatnonzero(~s.carrying)])
             if best is None:
                 return s
             s = best
         return s
+
+    def in_tension(self, s: CState) -> int | None:
+        """Return the most stretched carrier, or None if no support force is below -tension_tol."""
+        force = np.where(s.carrying, self.support_forces(s), np.inf)
+        j = int(np.argmin(force))
+        return j if force[j] < -self.tension_tol else None
 
     def _best_swap(self, s: CState, swaps: list[tuple[int, int]]) -> CState | None:
         """Return where the load settles when carrier j leaves and rod k takes over.
