@@ -3,7 +3,8 @@
 ``ros2 run swarm_agent agent --ros-args -p agent_id:=3 -p scenario:=/path/fig5.yaml
 -p use_sim_time:=true``
 
-Subscribes to its own measurements from the sim (``odom_step``, ``bearings``), its turn
+Subscribes to its own measurements from the sim (``odom_step``, ``bearings``, and for the
+anchor agent ``fix`` where the scenario has a position fix), its turn
 (``turn``), the other agents' shared estimates and the plan; publishes ONLY its own estimate
 (``estimate``) and, on its turn, its commanded step (``cmd_step``); after peers died, it asks
 the planner for a plan without them (``/planner/replan_request``). It never reads the truth.
@@ -59,7 +60,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -161,7 +162,7 @@ class AgentNode(Node):
             raise ValueError(f'parameter estimator: must be one of {", ".join(ESTIMATORS)}, '
                              f'got {estimator!r}')
         self.core = AgentCore(agent_id, scenario, seed=seed, estimator=estimator)
-        self.sync = StepSync(agent_id, scenario.n_agents)
+        self.sync = StepSync(agent_id, scenario.n_agents, fixes=self.core.receives_fix)
         self.gate = MahalanobisGate(self.core.belief.agents, scenario.limits.step, gate)
         self.dropper = Dropper(drop, seed, agent_id)
         self.rejected: Counter[str] = Counter()
@@ -189,6 +190,8 @@ class AgentNode(Node):
         subscribe(Vector3Stamped, topics.odom_step_topic(i), self._on_odometry,
                   topics.MEASUREMENT_QOS)
         subscribe(JointState, topics.bearings_topic(i), self._on_bearings, topics.MEASUREMENT_QOS)
+        if self.core.receives_fix:
+            subscribe(PointStamped, topics.fix_topic(i), self._on_fix, topics.MEASUREMENT_QOS)
         subscribe(UInt64, topics.turn_topic(i), self._on_turn, topics.COMMAND_QOS)
         subscribe(Float64MultiArray, topics.WAYPOINTS, self._on_waypoints, topics.LATCHED_QOS)
         subscribe(Float64MultiArray, topics.REPLAN, self._on_replan, topics.LATCHED_QOS)
@@ -235,6 +238,14 @@ class AgentNode(Node):
                                                          allow_release=False))
         except ContractError as err:
             self._reject('odom_step', err)
+            return
+        self._advance()
+
+    def _on_fix(self, msg: PointStamped) -> None:
+        try:
+            self.sync.add_fix(convert.fix_from_msg(msg, self.agent_id))
+        except ContractError as err:
+            self._reject('fix', err)
             return
         self._advance()
 
@@ -392,9 +403,9 @@ class AgentNode(Node):
     def _advance(self) -> None:
         """Run every stage whose inputs are complete, in the order of the protocol."""
         while True:
-            step = self.sync.next_prediction()
-            if step is not None:
-                self._share(self.core.predict(step))
+            prediction = self.sync.next_prediction()
+            if prediction is not None:
+                self._share(self.core.predict(*prediction))
                 continue
             update = self.sync.next_update()
             if update is not None:

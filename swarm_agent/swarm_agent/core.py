@@ -32,8 +32,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_msgs_py.types import (AgentEstimate, Bearings, PlanarStep, Scenario,
-                                 Waypoints)
+from swarm_msgs_py.types import (AgentEstimate, Bearings, PlanarStep, PositionFix,
+                                 Scenario, Waypoints)
 from swarm_planner.cprm import make_planner, start_state
 from swarm_planner.cspace import CState, MoveError
 from swarm_planner.local_planner import state_from_configuration
@@ -112,11 +112,17 @@ class AgentCore:
         self.space = self.planner.space
         self.belief: CState = start_state(self.planner, scenario)
         sigma = 0.0 if scenario.anchor_agent == agent_id else INITIAL_SIGMA
-        # Every agent starts at the known deployment (no anchor fix follows in a live run,
-        # so the anchor agent runs a filter too: it only starts exact).
+        #: Whether this agent gets a position fix with each odometry step: the anchor does
+        #: where the scenario has one (``noise.sigma_fix``, Sec. II-A), and then knows its
+        #: position (the localizer's ``known`` variant) as the Fig. 2 study's anchor does.
+        #: Without a fix every agent starts at the known deployment and the anchor runs a
+        #: filter too: it only starts exact.
+        fixed = scenario.noise.sigma_fix is not None
+        self.receives_fix = fixed and scenario.anchor_agent == agent_id
         self.filter = AgentLocalizer(agent_id, self.n, scenario.noise,
                                      self.belief.agents[agent_id], sigma ** 2 * np.eye(2),
                                      variant=ESTIMATORS[estimator][0],
+                                     anchor=scenario.anchor_agent if fixed else None,
                                      eq4=ESTIMATORS[estimator][1], ray_init=False)
         self.rng = np.random.default_rng([seed, agent_id])
         self.waypoints: list[CState] = []
@@ -134,8 +140,18 @@ class AgentCore:
 
     # --- the filter (Sec. III) ---------------------------------------------------------------
 
-    def predict(self, step: PlanarStep) -> AgentEstimate:
-        """Eq. 1's prediction with d_i; return the estimate to share (stamped like d_i)."""
+    def predict(self, step: PlanarStep, fix: PositionFix | None = None) -> AgentEstimate:
+        """Eq. 1's prediction with d_i; return the estimate to share (stamped like d_i).
+
+        ``fix``: the position fix that came with d_i (:attr:`receives_fix`), the position
+        after the step, with covariance sigma_fix^2 I.
+        """
+        if fix is not None:
+            if not self.receives_fix:
+                raise ValueError(f'agent {self.i} gets no position fix (only the anchor '
+                                 'does, where the scenario has one)')
+            self.filter.set_position(fix.position,
+                                     self.scenario.noise.sigma_fix ** 2 * np.eye(2))
         self.stamp_ns = step.stamp_ns
         self.shared = self.filter.predict(step.delta, step.stamp_ns)
         return self.shared

@@ -8,7 +8,9 @@ The protocol (the sim's side is :mod:`swarm_sim.sim_node`):
 
 1. **predict** (Eq. 1): the sim measures agent i's odometry step d_i as soon as it has
    applied the agent's move, stamped t_k (at the first step, a zero step stamped t_0). The
-   agent predicts x~_i(k | k-1) and shares it: its estimate of its position at t_k.
+   agent predicts x~_i(k | k-1) and shares it: its estimate of its position at t_k. An
+   agent that gets position fixes (the anchor, where the scenario has them) predicts once
+   the fix stamped t_k is here too.
 2. **update** (Sec. III-B): once it has its bearings Z_i(k) and every live peer's shared
    estimate stamped t_k (their predictions for the same instant), the agent updates.
 3. **turn** (Algorithm 1): once the sim has given it its turn at t_k and its update of t_k is
@@ -34,7 +36,7 @@ from __future__ import annotations
 
 from typing import Iterable
 
-from swarm_msgs_py.types import AgentEstimate, Bearings, check_agent_id, PlanarStep
+from swarm_msgs_py.types import AgentEstimate, Bearings, check_agent_id, PlanarStep, PositionFix
 
 
 class StepSync:
@@ -46,11 +48,15 @@ class StepSync:
         i.
     n_agents : int
         N.
+    fixes : bool
+        Whether a position fix comes with every odometry step (the anchor's).
     """
 
-    def __init__(self, agent_id: int, n_agents: int) -> None:
+    def __init__(self, agent_id: int, n_agents: int, fixes: bool = False) -> None:
         self.agent_id = check_agent_id(agent_id, n_agents)
         self.n_agents = n_agents
+        self.fixes = bool(fixes)
+        self._fixes: dict[int, PositionFix] = {}
         self.live: set[int] = set(range(n_agents)) - {agent_id}
         self.dead: set[int] = set()
         self.heard: set[int] = set()        # peers heard from at least once
@@ -69,6 +75,11 @@ class StepSync:
         """Buffer d_i stamped t_k (ignored if that step is already predicted)."""
         if self.predicted is None or step.stamp_ns > self.predicted:
             self._odometry[step.stamp_ns] = step
+
+    def add_fix(self, fix: PositionFix) -> None:
+        """Buffer the position fix stamped t_k (ignored if that step is already predicted)."""
+        if self.predicted is None or fix.stamp_ns > self.predicted:
+            self._fixes[fix.stamp_ns] = fix
 
     def add_bearings(self, bearings: Bearings) -> None:
         """Buffer Z_i(k) (ignored if that step is already updated)."""
@@ -149,16 +160,18 @@ class StepSync:
 
     # --- stages: each returns its inputs once, when complete, and marks itself done ----------
 
-    def next_prediction(self) -> PlanarStep | None:
-        """Return the odometry step to predict with next, or None."""
+    def next_prediction(self) -> tuple[PlanarStep, PositionFix | None] | None:
+        """Return the odometry step to predict with next and its fix (``fixes``), or None."""
         if self.predicted is not None and self.updated != self.predicted:
             return None   # the previous step is not updated yet
         later = [t for t in self._odometry if self.predicted is None or t > self.predicted]
         if not later:
             return None
         t = min(later)
+        if self.fixes and t not in self._fixes:
+            return None
         self.predicted = t
-        return self._odometry.pop(t)
+        return self._odometry.pop(t), self._fixes.pop(t, None)
 
     def next_update(self) -> tuple[Bearings, dict[int, AgentEstimate]] | None:
         """Return (Z_i(k), the peers' estimates of t_k) once they are all here, else None."""
@@ -203,7 +216,7 @@ class StepSync:
         for by_stamp in self._history.values():
             for s in sorted(s for s in by_stamp if s < t)[:-1]:
                 del by_stamp[s]
-        for buffer in (self._odometry, self._bearings):
+        for buffer in (self._odometry, self._bearings, self._fixes):
             for s in [s for s in buffer if s < t]:
                 del buffer[s]
         self._turns = {s for s in self._turns if s >= t}

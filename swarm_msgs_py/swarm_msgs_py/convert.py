@@ -12,6 +12,7 @@ semi-definite, an unknown agent id, a wrong frame) and raises
 | PlanarStep | geometry_msgs/Vector3Stamped | frame ``world``, vector (dx, dy, r): r = 1 |
 | | | when the agent lets go of its rod before the step (``release``), else 0 |
 | Bearings | sensor_msgs/JointState | frame ``world``, name ``agent_<j>``, position z_ij [rad] |
+| PositionFix | geometry_msgs/PointStamped | frame ``world``, point (x, y, 0) |
 | Waypoints | std_msgs/Float64MultiArray | dims (``waypoint``, W), (``c``, 5N): rows = Eq. 5 |
 | LoadPose | geometry_msgs/PoseStamped | frame ``world``, p and the quaternion of R |
 """
@@ -22,7 +23,7 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -30,7 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from .geometry import matrix_from_quaternion, quaternion_from_matrix
 from .topics import AGENT_PREFIX, agent_frame
 from .types import (AgentEstimate, Bearings, check_agent_id, check_covariance, ContractError,
-                    finite_array, LoadPose, PlanarStep, WORLD_FRAME, Waypoints)
+                    finite_array, LoadPose, PlanarStep, PositionFix, WORLD_FRAME, Waypoints)
 
 _NS = 1_000_000_000
 
@@ -129,6 +130,27 @@ def step_from_msg(msg: Vector3Stamped, agent_id: int, allow_release: bool = True
         raise ContractError('vector.z', f'a planar step has z = {allowed}, got {v.z}')
     return PlanarStep(agent_id, delta, stamp_to_ns(msg.header.stamp),
                       release=v.z == RELEASE_FLAG)
+
+
+# --- PositionFix <-> geometry_msgs/PointStamped -----------------------------------------------
+
+def fix_to_msg(fix: PositionFix) -> PointStamped:
+    """Encode the anchor's position fix; the agent is the topic's."""
+    msg = PointStamped()
+    msg.header.frame_id = WORLD_FRAME
+    msg.header.stamp = ns_to_stamp(fix.stamp_ns)
+    msg.point.x, msg.point.y = float(fix.position[0]), float(fix.position[1])
+    return msg
+
+
+def fix_from_msg(msg: PointStamped, agent_id: int) -> PositionFix:
+    """Decode and validate agent ``agent_id``'s position fix (planar: ``point.z`` is 0)."""
+    _check_frame(msg.header.frame_id)
+    p = msg.point
+    position = finite_array([p.x, p.y], 'point', (2,))
+    if p.z != 0.0:
+        raise ContractError('point.z', f'a planar fix has z = 0, got {p.z}')
+    return PositionFix(agent_id, position, stamp_to_ns(msg.header.stamp))
 
 
 # --- Bearings <-> sensor_msgs/JointState -----------------------------------------------------

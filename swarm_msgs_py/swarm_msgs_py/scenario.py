@@ -23,7 +23,8 @@ The schema (lengths in metres, angles in degrees in the file, radians in memory)
              goal_tolerance: 0.02, inflation: 0.03,
              agent_inflation: 0.015,      # optional, default inflation / 2
              release_in_tension: false}   # optional (N > 6): a rod in tension lets go
-    noise: {sigma_theta_deg: 5, sigma_v: 0.001}
+    noise: {sigma_theta_deg: 5, sigma_v: 0.001,
+            sigma_fix: 0.001}             # optional, default null: the anchor's fix, std [m]
 
 Every error is a :class:`ScenarioError` whose message starts with the file and names the key:
 ``fig5.yaml: obstacles[3].radius: must be a positive number, got -1``.
@@ -88,7 +89,7 @@ def scenario_from_dict(doc: Any) -> Scenario:
     obstacles = doc.get('obstacles') or []
     if not isinstance(obstacles, list):
         raise ContractError('obstacles', 'must be a list')
-    return Scenario(
+    scenario = Scenario(
         name=_string(_required(doc, 'name', ''), 'name'),
         description=_string(doc.get('description', ''), 'description'),
         platform=platform,
@@ -103,6 +104,10 @@ def scenario_from_dict(doc: Any) -> Scenario:
         limits=_nested('limits', lambda: _limits(_mapping(doc.get('limits') or {}, 'limits'))),
         anchor_agent=doc.get('anchor_agent', 0),
     )
+    if scenario.noise.sigma_fix is not None and scenario.anchor_agent is None:
+        raise ContractError('noise.sigma_fix', 'a position fix needs an anchor_agent to '
+                            'receive it')
+    return scenario
 
 
 def _platform(p: Mapping[str, Any]) -> PlatformSpec:
@@ -155,13 +160,15 @@ def _pose(p: Any, where: str) -> LoadPose:
 
 
 def _noise(n: Mapping[str, Any]) -> NoiseSpec:
-    _no_unknown(n, 'noise', {'sigma_theta_deg', 'sigma_v'})
+    _no_unknown(n, 'noise', {'sigma_theta_deg', 'sigma_v', 'sigma_fix'})
     d = NoiseSpec()
+    fix = n.get('sigma_fix')
     return NoiseSpec(
         sigma_theta=float(np.deg2rad(_number(n.get('sigma_theta_deg',
                                                    np.rad2deg(d.sigma_theta)),
                                              'sigma_theta_deg'))),
-        sigma_v=_number(n.get('sigma_v', d.sigma_v), 'sigma_v'))
+        sigma_v=_number(n.get('sigma_v', d.sigma_v), 'sigma_v'),
+        sigma_fix=None if fix is None else _number(fix, 'sigma_fix'))
 
 
 def _limits(m: Mapping[str, Any]) -> Limits:

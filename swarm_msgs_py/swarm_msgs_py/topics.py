@@ -6,6 +6,7 @@
 | ``/agent_<i>/estimate`` | nav_msgs/Odometry | ESTIMATE | agent i -> other agents |
 | ``/agent_<i>/odom_step`` | geometry_msgs/Vector3Stamped | MEASUREMENT | sim -> agent i |
 | ``/agent_<i>/bearings`` | sensor_msgs/JointState | MEASUREMENT | sim -> agent i |
+| ``/agent_<a>/fix`` | geometry_msgs/PointStamped | MEASUREMENT | sim -> the anchor agent a |
 | ``/agent_<i>/turn`` | std_msgs/UInt64 | COMMAND | sim -> agent i (its turn at step t_k) |
 | ``/agent_<i>/cmd_step`` | geometry_msgs/Vector3Stamped | COMMAND | agent i -> sim |
 | ``/planner/waypoints`` | std_msgs/Float64MultiArray | LATCHED | planner -> agents |
@@ -16,11 +17,13 @@
 | ``/truth/agents`` | geometry_msgs/PoseArray | TRUTH | sim -> recording only |
 
 Agents live in the namespace ``agent_<i>``; between agents travels ONLY the estimate (Sec.
-II-B). After agents died (issue 7), the others ask the planner for a plan without them and
-get it on ``/planner/replan`` (the encodings are :mod:`swarm_planner.degraded`'s). The sim
-listens to both, holding its clock while the swarm waits for the re-plan, and ends the run
-when the planner says on ``/planner/replan_failed`` that no plan will come. The
-truth topics are for evaluation and recording; no agent subscribes to them.
+II-B). Where the scenario has a position fix (``noise.sigma_fix``: Sec. II-A's known position
+of one robot), the anchor agent gets one each time-step with its odometry step. After agents
+died (issue 7), the others ask the planner for a plan without them and get it on
+``/planner/replan`` (the encodings are :mod:`swarm_planner.degraded`'s). The sim listens to
+both, holding its clock while the swarm waits for the re-plan, and ends the run when the
+planner says on ``/planner/replan_failed`` that no plan will come. The truth topics are for
+evaluation and recording; no agent subscribes to them.
 """
 
 from __future__ import annotations
@@ -68,6 +71,11 @@ def odom_step_topic(agent_id: int) -> str:
 def bearings_topic(agent_id: int) -> str:
     """Return agent i's bearings topic, Z_i(k) of Eq. 2-3 (sensor_msgs/JointState)."""
     return f'{agent_namespace(agent_id)}/bearings'
+
+
+def fix_topic(agent_id: int) -> str:
+    """Return the anchor agent's position-fix topic (geometry_msgs/PointStamped)."""
+    return f'{agent_namespace(agent_id)}/fix'
 
 
 def turn_topic(agent_id: int) -> str:

@@ -134,6 +134,29 @@ class PlanarStep:
 
 
 @dataclass(frozen=True, eq=False)
+class PositionFix:
+    """An absolute fix of agent i's planar position at t_k (the anchor's; Sec. II-A).
+
+    Attributes
+    ----------
+    agent_id : int
+    position : ndarray, shape (2,)
+        [m; world frame].
+    stamp_ns : int
+        [ns; sim time]: the instant it was measured (that of the odometry step it goes with).
+    """
+
+    agent_id: int
+    position: NDArray[np.float64]
+    stamp_ns: int = 0
+
+    def __post_init__(self) -> None:
+        check_agent_id(self.agent_id, None)
+        object.__setattr__(self, 'position', finite_array(self.position, 'position', (2,)))
+        _check_stamp(self.stamp_ns)
+
+
+@dataclass(frozen=True, eq=False)
 class Bearings:
     """Agent i's bearings Z_i(k) = {z_ij(k)} to the other agents (Eq. 2-3).
 
@@ -415,14 +438,22 @@ class NoiseSpec:
     sigma_v : float
         Process noise std per axis [m] (the paper: "variance 1 mm"; Eq. 1's v_i, Sigma_i =
         sigma_v^2 I).
+    sigma_fix : float or None
+        Std per axis [m] of the anchor agent's absolute position fix, one at every time-step
+        (Sec. II-A: "at least the position of one of the connected robots is assumed to be
+        known"; a fix device such as motion capture or RTK GNSS). None: no fix, the anchor
+        only starts at a known position and then localizes like the others.
     """
 
     sigma_theta: float = float(np.deg2rad(5.0))
     sigma_v: float = 0.001
+    sigma_fix: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ('sigma_theta', 'sigma_v'):
+        for name in ('sigma_theta', 'sigma_v', 'sigma_fix'):
             v = getattr(self, name)
+            if name == 'sigma_fix' and v is None:
+                continue
             if not np.isfinite(v) or v < 0.0:
                 raise ContractError(name, f'must be a non-negative number, got {v!r}')
 

@@ -36,7 +36,7 @@ from typing import Iterable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_msgs_py.types import Bearings, Configuration, LoadPose
+from swarm_msgs_py.types import Bearings, Configuration, LoadPose, PositionFix
 from swarm_planner.degraded import DegradedError, live_agents, reduce
 from swarm_planner.cspace import MoveError
 
@@ -273,7 +273,7 @@ class FaultWorld:
         except (DegradedError, MoveError, LoadMoveError) as err:
             self.fallen = str(err)   # the run ends here: the world stays as it was
             return
-        for name in ('k', 'switches', 'path_length'):
+        for name in ('k', 'switches', 'path_length', 'fix_rng'):
             setattr(world, name, getattr(self.world, name))
         world.blocked = dict(self.world.blocked)
         if carrying[agent]:
@@ -296,6 +296,13 @@ class FaultWorld:
         ids = np.array(self.live)
         return {ids[r]: Bearings(int(ids[r]), ids[b.peer_ids], b.angles, b.stamp_ns)
                 for r, b in enumerate(z)}
+
+    def fix(self, agent: int, stamp_ns: int) -> PositionFix | None:
+        """Agent ``agent``'s position fix now (:meth:`SimWorld.fix`), in the full swarm's ids."""
+        if agent not in self.live:
+            return None
+        fix = self.world.fix(self.live.index(agent), stamp_ns)
+        return None if fix is None else PositionFix(agent, fix.position, fix.stamp_ns)
 
     def turn_order(self) -> list[int]:
         """Draw this time-step's random order of the live agents' turns (Sec. VII)."""

@@ -91,7 +91,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     limit = max_steps or scenario.limits.max_steps
     out = InProcessRun(summary={})
     shared: dict[int, AgentEstimate] = {
-        core.i: core.predict(PlanarStep(core.i, np.zeros(2), 0)) for core in agents}
+        core.i: core.predict(PlanarStep(core.i, np.zeros(2), 0), world.fix(core.i, 0))
+        for core in agents}
     while True:
         t = world.k * STEP_PERIOD_NS
         out.truth.append(world.agents().copy())
@@ -155,7 +156,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 delta, release = agents[i].turn(peers), agents[i].last_release
             out.turn_s.append(time.perf_counter() - tic)
             odometry = world.apply(i, delta, release)
-            shared[i] = agents[i].predict(PlanarStep(i, odometry, t_next))
+            shared[i] = agents[i].predict(PlanarStep(i, odometry, t_next),
+                                          world.fix(i, t_next))
         if world.fallen:
             break
         world.end_step()

@@ -15,8 +15,9 @@ Each time-step k (stamped t_k = k * STEP_PERIOD_NS):
    first if the command says so (its ``release`` flag: the load settles on the other rods,
    :meth:`swarm_sim.world.SimWorld.release`), applies the step with process noise, blocking
    a step that collides, moves the 6-PPSS load with its own kinematics (Sec. IV), and sends
-   the agent its odometry step d_i (Eq. 1, the step as applied) stamped t_{k+1} (the
-   protocol is :mod:`swarm_agent.sync`'s; the moves are applied in the turn order);
+   the agent its odometry step d_i (Eq. 1, the step as applied) stamped t_{k+1}, and the
+   anchor agent its position fix with it where the scenario has one (``noise.sigma_fix``)
+   (the protocol is :mod:`swarm_agent.sync`'s; the moves are applied in the turn order);
 3. ends the run when the load is at the goal within tolerance, or at the step limit, writes
    its result (``result_path``) and exits.
 
@@ -57,9 +58,9 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from rclpy.duration import Duration
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, Pose, PoseArray, PoseStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -161,6 +162,10 @@ class SimNode(Node):
                                     topics.MEASUREMENT_QOS) for i in range(n)]
         self.bearing_pubs = [advertise(JointState, topics.bearings_topic(i),
                                        topics.MEASUREMENT_QOS) for i in range(n)]
+        # The anchor's position fix, where the scenario has one (Sec. II-A).
+        anchor = self.scenario.anchor_agent
+        self.fix_pubs = {} if self.scenario.noise.sigma_fix is None else {
+            anchor: advertise(PointStamped, topics.fix_topic(anchor), topics.MEASUREMENT_QOS)}
         self.turn_pubs = [advertise(UInt64, topics.turn_topic(i),
                                     topics.COMMAND_QOS) for i in range(n)]
         self.cmd_subs = [subscribe(Vector3Stamped, topics.command_topic(i),
@@ -196,7 +201,8 @@ class SimNode(Node):
         """Return what the run still waits for: unmatched topics, as `topic (have/want)`."""
         want = 1 + self.extra
         missing = []
-        for pubs in (self.odom_pubs, self.bearing_pubs, self.turn_pubs):
+        for pubs in (self.odom_pubs, self.bearing_pubs, self.turn_pubs,
+                     list(self.fix_pubs.values())):
             for p in pubs:
                 if p.get_subscription_count() < want:
                     missing.append(f'{p.topic_name} ({p.get_subscription_count()}/{want})')
@@ -234,7 +240,7 @@ class SimNode(Node):
         self.clock_pub.publish(ClockMsg(clock=convert.ns_to_stamp(t)))
         if w.k == 0:
             for i in range(self.n):
-                self.odom_pubs[i].publish(convert.step_to_msg(PlanarStep(i, np.zeros(2), t)))
+                self._publish_odometry(PlanarStep(i, np.zeros(2), t))
         for i, bearings in w.bearings(t).items():
             if not self.dropper.drop():
                 self.bearing_pubs[i].publish(convert.bearings_to_msg(bearings))
@@ -386,9 +392,18 @@ class SimNode(Node):
         odometry = (self.world.apply(i, None) if step is None
                     else self.world.apply(i, step.delta, step.release))
         t_next = (self.world.k + 1) * STEP_PERIOD_NS
-        self.odom_pubs[i].publish(convert.step_to_msg(PlanarStep(i, odometry, t_next)))
+        self._publish_odometry(PlanarStep(i, odometry, t_next))
         if self.position >= len(self.order):
             self._next_turn()
+
+    def _publish_odometry(self, step: PlanarStep) -> None:
+        """Send agent i its odometry step d_i(k), and the anchor its position fix with it."""
+        i = step.agent_id
+        if i in self.fix_pubs:
+            fix = self.world.fix(i, step.stamp_ns)
+            if fix is not None:
+                self.fix_pubs[i].publish(convert.fix_to_msg(fix))
+        self.odom_pubs[i].publish(convert.step_to_msg(step))
 
     def _publish_truth(self, t: int) -> None:
         w = self.world

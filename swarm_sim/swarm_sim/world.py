@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_msgs_py.types import Bearings, Configuration, LoadPose, Scenario
+from swarm_msgs_py.types import Bearings, Configuration, LoadPose, PositionFix, Scenario
 from swarm_planner.cprm import make_planner, start_state
 
 from .load import LoadMoveError, LoadSim, LoadState
@@ -54,6 +54,9 @@ class SimWorld:
         c0 = start_state(planner, scenario)
         self.state: LoadState = self.load.state(c0.agents, LoadPose(c0.position, c0.rotation),
                                                 np.flatnonzero(c0.carrying))
+        #: The anchor's position fixes draw from a generator of their own, so that the other
+        #: noises are the same numbers with a fix as without one.
+        self.fix_rng = rng.spawn(1)[0] if scenario.noise.sigma_fix is not None else None
         self.k = 0
         self.switches = 0
         self.blocked: dict[str, int] = {}
@@ -66,6 +69,18 @@ class SimWorld:
         z = measure_bearings(self.rng, self.state.agents, self.scenario.noise.sigma_theta)
         ids = np.arange(self.n)
         return [Bearings(i, ids[ids != i], z[i, ids != i], stamp_ns) for i in range(self.n)]
+
+    def fix(self, i: int, stamp_ns: int) -> PositionFix | None:
+        """Return agent i's absolute position fix now, if it gets one (else None).
+
+        The anchor agent does where the scenario has a fix (``noise.sigma_fix``, Sec. II-A):
+        its true position plus N(0, sigma_fix^2 I), with every odometry step it is sent.
+        """
+        sigma = self.scenario.noise.sigma_fix
+        if self.fix_rng is None or sigma is None or i != self.scenario.anchor_agent:
+            return None
+        return PositionFix(i, self.state.agents[i] + self.fix_rng.normal(0.0, sigma, 2),
+                           stamp_ns)
 
     def turn_order(self) -> list[int]:
         """Draw this time-step's random order of turns (Sec. VII)."""

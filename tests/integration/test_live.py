@@ -200,12 +200,17 @@ def run_shipped(name: str, plan: str, seed: int, domain: int, out) -> dict:
 
 
 def carriers_per_step(out, scenario) -> list[int]:
-    """Count, per time-step of the bag's truth, the rods at length L (the carriers)."""
+    """Count, per time-step of the bag's truth, the rods at length L (the carriers).
+
+    The sim holds a carrier at L to 1e-12 m (1e-10 at worst, :mod:`swarm_sim.load`); a free
+    rod may touch L without carrying, to within the sim's contact tolerance (1e-9 m: in fig4,
+    seed 0, a free rod was 1e-8 m beyond L at step 110).
+    """
     with BagReader(out / 'bag') as bag:
         trace = read_trace(bag, scenario.n_agents)
     L = scenario.platform.rod_length
     return [int(np.sum(np.abs(Configuration.from_pose(
-        scenario.platform, trace.load[k], trace.truth[k]).rod_lengths() - L) < 1e-6))
+        scenario.platform, trace.load[k], trace.truth[k]).rod_lengths() - L) <= 1e-10))
         for k in sorted(trace.truth)]
 
 

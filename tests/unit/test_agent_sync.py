@@ -8,7 +8,7 @@ import random
 import numpy as np
 
 from swarm_agent.sync import StepSync
-from swarm_msgs_py.types import AgentEstimate, Bearings, PlanarStep
+from swarm_msgs_py.types import AgentEstimate, Bearings, PlanarStep, PositionFix
 
 T = 1000   # a step period [ns] for the test
 
@@ -39,9 +39,11 @@ def stages(sync):
     """Run every ready stage (what the node does after any input or a deadline)."""
     log = []
     while True:
-        step = sync.next_prediction()
-        if step is not None:
-            log.append(('predict', step.stamp_ns))
+        prediction = sync.next_prediction()
+        if prediction is not None:
+            step, fix = prediction
+            log.append(('predict', step.stamp_ns) if fix is None
+                       else ('predict', step.stamp_ns, 'fix', fix.stamp_ns))
             continue
         update = sync.next_update()
         if update is not None:
@@ -97,6 +99,22 @@ def test_any_causal_interleaving_gives_the_same_stages():
             rng.shuffle(batch)
             events += batch
         assert drive(StepSync(0, 3), events) == EXPECTED
+
+
+def test_the_anchor_predicts_once_its_fix_of_the_same_instant_is_here():
+    def fix(t):
+        return PositionFix(0, np.array([0.5, 0.5]), t)
+
+    sync = StepSync(0, 3, fixes=True)
+    assert drive(sync, [('odometry', odometry(0)), ('fix', fix(T))]) == []   # not t_0's
+    log = drive(sync, [('fix', fix(0))] + step_events(0)[1:])
+    assert log == [('predict', 0, 'fix', 0), ('update', 0, ((1, 0), (2, 0))),
+                   ('turn', 0, ((1, 0), (2, 0)))]
+    # t_1's fix came early; its odometry completes the prediction.
+    assert drive(sync, [('odometry', odometry(T))]) == [('predict', T, 'fix', T)]
+    # Without fixes the prediction waits for none.
+    plain = StepSync(0, 3)
+    assert drive(plain, [('odometry', odometry(0))]) == [('predict', 0)]
 
 
 def test_update_waits_for_every_live_peer_of_the_same_instant():

@@ -47,6 +47,7 @@ def test_valid_file_loads_with_units_converted(tmp_path):
     assert s.limits.release_in_tension is False
     assert s.noise.sigma_theta == pytest.approx(np.deg2rad(2))
     assert s.noise.sigma_v == pytest.approx(0.001)
+    assert s.noise.sigma_fix is None            # the anchor only starts at a known position
     assert tilt(s.goal_pose.rotation) == pytest.approx(np.deg2rad(10))
     np.testing.assert_allclose(s.field, [[0, 3], [0, 2]])
     assert s.start_agents is None
@@ -75,6 +76,11 @@ def test_valid_file_loads_with_units_converted(tmp_path):
     ('start: {position: [0.5, 0.5, 0.25]}\n', '', 'start: is required'),
     ('noise: {sigma_theta_deg: 2}', 'noise: {sigma_theta_deg: -2}', 'noise.sigma_theta'),
     ('name: test', 'name: test\nanchor_agent: 6', 'anchor_agent: unknown agent id 6'),
+    ('noise: {sigma_theta_deg: 2}', 'noise: {sigma_fix: -0.001}', 'noise.sigma_fix'),
+    ('noise: {sigma_theta_deg: 2}', 'noise: {sigma_fix: fine}', 'noise.sigma_fix: must be a '
+     'number'),
+    ('noise: {sigma_theta_deg: 2}', 'noise: {sigma_fix: 0.001}\nanchor_agent: null',
+     'noise.sigma_fix: a position fix needs an anchor_agent'),
 ])
 def test_bad_files_name_the_key(tmp_path, old, new, message):
     assert old in VALID

@@ -493,31 +493,19 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
     dead = sorted(e['agent'] for e in run.events if e['event'] == 'dead')
     assert dead == [0, 1, 3, 4, 5, 6, 7]
     assert [e for e in run.events if e['event'] == 'stranded'] == []
-    # The load sank onto a free rod and tilts: beyond fig4's 4 deg bound in two of the seven
-    # beliefs once settled (0.4-7.2 deg; six of seven before the agents kept their free rods
-    # near L). The least tilted settled start is planned first, and it is admissible.
+    # The load sank onto a free rod and tilts, by 0.4-2.1 deg in the seven beliefs once
+    # settled: within fig4's 4 deg bound, and every settled start is admissible. (Before the
+    # anchor's position fix two of the seven were beyond it, up to 7.2 deg; levelling such a
+    # start is the next test's.) The least tilted is planned first.
     first = replanner.next_request()
-    c = first.configuration
-    reduced, planner, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
-    assert planner.violation(start) == ''
-    assert np.degrees(np.arccos(start.rotation[2, 2])) < 4.0
-    # The starts beyond the bound are levelled (those that pass every other check: a start
-    # where Phi >= Phi_0 is not mended by levelling).
-    levelled = 0
+    tilts = []
     for request in [first] + [r for q in replanner._untried.values() for r in q]:
         c = request.configuration
         reduced, _, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
         small, _ = replan_planner(fig4, reduced, start)
-        if small.violation(start) != 'tilt':
-            continue
-        leg = small.level(start, np.random.default_rng(request.requester))
-        if small.violation(start, cos_tilt=small.tilt_bound(start)):
-            assert leg.reason == 'invalid_start'
-            continue
-        assert leg.success, (request.requester, leg.reason)
-        check_levelling(small, leg)
-        levelled += 1
-    assert levelled == 2
+        assert small.violation(start) == '', request.requester
+        tilts.append(np.degrees(np.arccos(start.rotation[2, 2])))
+    assert len(tilts) == 7 and tilts[0] == min(tilts) and max(tilts) < 4.0
 
 
 def test_the_settled_starts_are_levelled_also_along_the_phi_bound():

@@ -47,4 +47,8 @@ goal: {position: [2.4, 2.4, 0.2], euler_deg: [22.5, 0.0, 0.0]}
 # sets drift from the sim's and the run never reaches the goal (seed 0, in-process).
 limits: {max_tilt_deg: 4, cond_bound: 157.0, step: 0.01, max_steps: 5000, goal_tolerance: 0.02,
          release_in_tension: true}
-noise: {sigma_theta_deg: 5, sigma_v: 0.001}
+# The anchor agent 0 gets an absolute position fix every step, 1 mm std (Sec. II-A: "at least
+# the position of one of the connected robots is assumed to be known"). Without it the swarm's
+# estimates drift together by 20-30 mm over a run after a death, farther than the 20 mm goal
+# tolerance, and the beliefs' load poses with them (docs/RESULTS.md, faults, "Session 9").
+noise: {sigma_theta_deg: 5, sigma_v: 0.001, sigma_fix: 0.001}
