@@ -112,12 +112,12 @@ class AgentCore:
         self.space = self.planner.space
         self.belief: CState = start_state(self.planner, scenario)
         sigma = 0.0 if scenario.anchor_agent == agent_id else INITIAL_SIGMA
+        fixed = scenario.noise.sigma_fix is not None
         #: Whether this agent gets a position fix with each odometry step: the anchor does
         #: where the scenario has one (``noise.sigma_fix``, Sec. II-A), and then knows its
         #: position (the localizer's ``known`` variant) as the Fig. 2 study's anchor does.
         #: Without a fix every agent starts at the known deployment and the anchor runs a
         #: filter too: it only starts exact.
-        fixed = scenario.noise.sigma_fix is not None
         self.receives_fix = fixed and scenario.anchor_agent == agent_id
         self.filter = AgentLocalizer(agent_id, self.n, scenario.noise,
                                      self.belief.agents[agent_id], sigma ** 2 * np.eye(2),
