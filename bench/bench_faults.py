@@ -9,7 +9,7 @@
     .venv/bin/python bench/bench_faults.py repeat --scenario short6 --plan PLAN.json \
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
-        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--spare-policy keep|retire] \
+        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--spare-policy keep|retire|retire_on_stall] \
         [--replan-cache DIR] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
@@ -317,7 +317,9 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
     runs = []
     for seed in seeds_from(args.seeds):
-        replanner = Replanner(scenario, seed, spare_policy=args.spare_policy) if kills else None
+        # Without kills a re-plan can only come of a stall, which only 'retire_on_stall' plans.
+        replanner = (Replanner(scenario, seed, spare_policy=args.spare_policy)
+                     if kills or args.spare_policy == 'retire_on_stall' else None)
         run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
                             replanner=replanner)
         s = run.summary
@@ -325,11 +327,13 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'steps': s['steps'], 'final_load_error': s['final_load_error'],
                      'blocked_steps': s['blocked_steps'], 'takeovers': s.get('takeovers'),
                      'load_fell': s.get('load_fell'), 'retired': s.get('retired'),
-                     'replans': [{k: e.get(k) for k in ('dead', 'requester', 'status', 'cpu_s',
+                     'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
+                                                        'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
                                                         'retired', 'error', 'cached')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
+                     'stall_requests': sum(e['event'] == 'stalled' for e in run.events),
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
                      'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1], default=int), flush=True)

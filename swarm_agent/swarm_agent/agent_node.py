@@ -39,6 +39,10 @@ Faults (issue 7)
   leaves this agent out, alive (the planner's ``spare_policy`` ``retire``), retires it: it
   lets go of its rod and stands still for good (the sim takes it out of the mechanism and its
   beacon goes dark, so the others carry on without it as without a dead agent).
+- A swarm that makes no progress on its plan for :data:`swarm_agent.core.STALL_TURNS` turns
+  (by the shared estimates) has stalled: the agent asks once per set of dead agents for a
+  plan from where it stands (a stall request, :class:`swarm_agent.faults.StallWatch`) and
+  goes on meanwhile; the answer under ``spare_policy`` ``retire_on_stall`` retires the spares.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that
@@ -77,8 +81,8 @@ from swarm_msgs_py.types import (AgentEstimate, Bearings, ContractError, PlanarS
                                  STEP_PERIOD_NS)
 from swarm_planner.degraded import DegradedError, plan_from_msg, request_to_msg
 
-from .core import AgentCore, DEFAULT_ESTIMATOR, ESTIMATORS
-from .faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeover
+from .core import AgentCore, DEFAULT_ESTIMATOR, ESTIMATORS, STALL_TURNS
+from .faults import aged, Dropper, GATE_CHI2, MahalanobisGate, StallWatch, Takeover
 from .sync import StepSync
 
 #: Default liveness deadline [s of wall time]: far above an estimate's latency (about a
@@ -124,6 +128,7 @@ class AgentNode(Node):
         self.declare_parameter('hold_when_lost', 3)
         self.declare_parameter('drop_probability', 0.0)
         self.declare_parameter('result_path', '')
+        self.declare_parameter('stall_turns', STALL_TURNS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.liveness_timeout = self._positive('liveness_timeout')
         self.report_period = self._positive('report_period')
@@ -161,7 +166,11 @@ class AgentNode(Node):
         if estimator not in ESTIMATORS:
             raise ValueError(f'parameter estimator: must be one of {", ".join(ESTIMATORS)}, '
                              f'got {estimator!r}')
-        self.core = AgentCore(agent_id, scenario, seed=seed, estimator=estimator)
+        stall_turns = self.get_parameter('stall_turns').value
+        if not stall_turns >= 1:
+            raise ValueError(f'parameter stall_turns: must be >= 1, got {stall_turns}')
+        self.core = AgentCore(agent_id, scenario, seed=seed, estimator=estimator,
+                              stall_turns=stall_turns)
         self.sync = StepSync(agent_id, scenario.n_agents, fixes=self.core.receives_fix)
         self.gate = MahalanobisGate(self.core.belief.agents, scenario.limits.step, gate)
         self.dropper = Dropper(drop, seed, agent_id)
@@ -171,6 +180,7 @@ class AgentNode(Node):
         self.events: list[dict] = []        # peers lost, found, dead; re-plans
         self.counts: Counter[str] = Counter()   # estimates silenced, dropped, cut off
         self.takeover: Takeover | None = None
+        self.stall_watch = StallWatch(self.agent_id)
         self.stranded = ''                  # why this agent can no longer carry, if it cannot
         self.retired = ''                   # why a re-plan left this agent out, if it did
         self._retired_peers: set[int] = set()   # peers that a re-plan left out
@@ -306,8 +316,9 @@ class AgentNode(Node):
             self._reject('replan', err)
             return
         self._replans[live] = waypoints
-        if self.takeover is not None and set(live) < set(self.takeover.live):
-            out = set(self.takeover.live) - set(live)
+        now = set(range(self.n_agents)) if self.takeover is None else set(self.takeover.live)
+        if set(live) < now:
+            out = now - set(live)
             self._retired_peers |= out - {self.agent_id}
             if self.agent_id in out and not self.retired:
                 self.retired = f're-plan for agents {list(live)}'
@@ -338,7 +349,8 @@ class AgentNode(Node):
         if self.stranded or self.retired:
             return
         try:
-            self.takeover = Takeover(self.core, self.sync.dead, self.seed, self.takeover)
+            self.takeover = Takeover(self.core, self.sync.dead, self.seed, self.takeover,
+                                     self._replans)
         except DegradedError as err:
             self.takeover = None
             self.stranded = str(err)
@@ -485,6 +497,13 @@ class AgentNode(Node):
             return hold
         core = self.core if self.takeover is None else self.takeover.core
         delta = self.core.turn(peers) if self.takeover is None else self.takeover.turn(peers)
+        stall = self.stall_watch.request(self.core, self.takeover)
+        if stall is not None:
+            self.replan_pub.publish(request_to_msg(stall))
+            self._event('stall_requested', None, k, dead=list(stall.dead))
+            self.get_logger().warning(f'step {k}: no progress on the plan for '
+                                      f'{self.core.stall_turns} turns: asking for a plan from '
+                                      'here')
         return PlanarStep(self.agent_id, delta, stamp_ns, release=core.last_release)
 
     def _reject(self, topic: str, err: ContractError) -> None:

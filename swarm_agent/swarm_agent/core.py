@@ -32,8 +32,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_msgs_py.types import (AgentEstimate, Bearings, PlanarStep, PositionFix,
-                                 Scenario, Waypoints)
+from swarm_msgs_py.types import (AgentEstimate, Bearings, Configuration, PlanarStep,
+                                 PositionFix, Scenario, Waypoints)
 from swarm_planner.cprm import make_planner, start_state
 from swarm_planner.cspace import CState, MoveError
 from swarm_planner.local_planner import state_from_configuration
@@ -79,6 +79,13 @@ RECOVER_AFTER = 3
 #: in-process, seeds 0-4: with half, 3 of 5 runs had steps that the sim blocked as agent
 #: against agent, and 3 of 5 arrived; with the whole, none and 5 of 5 (docs/RESULTS.md).
 AGENT_CLEARANCE = 1.0
+#: After this many turns in a row without the swarm getting closer to the way-point it heads
+#: for (by the shared estimates of each turn, the sum of the agents' distances to their places
+#: there falling by at least one step epsilon), short of the goal, an agent counts the swarm
+#: stalled (:attr:`AgentCore.stalled`): the execution's form of the local planner's
+#: ``'stalled'`` arcs. The planner's ``spare_policy='retire_on_stall'`` re-plans it without
+#: the spares.
+STALL_TURNS = 300
 
 
 class AgentCore:
@@ -92,13 +99,18 @@ class AgentCore:
         Seeds the tie-breaking of equally good crawl directions.
     estimator : {'paper_sqrt', 'paper', 'joint'}
         The cooperative localization it runs (:data:`ESTIMATORS`).
+    stall_turns : int
+        Turns without progress after which it counts the swarm stalled (:data:`STALL_TURNS`).
     """
 
     def __init__(self, agent_id: int, scenario: Scenario, seed: int = 0,
-                 estimator: str = DEFAULT_ESTIMATOR) -> None:
+                 estimator: str = DEFAULT_ESTIMATOR, stall_turns: int = STALL_TURNS) -> None:
         if estimator not in ESTIMATORS:
             raise ValueError(f'estimator must be one of {", ".join(ESTIMATORS)}, got '
                              f'{estimator!r}')
+        if isinstance(stall_turns, bool) or int(stall_turns) != stall_turns or stall_turns < 1:
+            raise ValueError(f'stall_turns must be a whole number >= 1, got {stall_turns!r}')
+        self.stall_turns = int(stall_turns)
         self.i = agent_id
         self.estimator = estimator
         self.n = scenario.n_agents
@@ -137,6 +149,9 @@ class AgentCore:
         #: beliefs hold of it, so its own arrival test holds the same (:meth:`_arrived`).
         self.shared: AgentEstimate | None = None
         self._shared_agents = self.belief.agents.copy()
+        #: Turns in a row without progress toward the way-point (:data:`STALL_TURNS`).
+        self.idle_turns = 0
+        self._best_gap = np.inf
 
     # --- the filter (Sec. III) ---------------------------------------------------------------
 
@@ -173,6 +188,7 @@ class AgentCore:
         self.waypoints = [state_from_configuration(self.space, c)
                           for c in waypoints.configurations]
         self.target = min(1, len(self.waypoints) - 1)
+        self.idle_turns, self._best_gap = 0, np.inf
 
     def has_plan(self) -> bool:
         """Tell whether the way-points have arrived."""
@@ -185,6 +201,8 @@ class AgentCore:
         if self._arrived(target) and self.target < len(self.waypoints) - 1:
             self.target += 1
             target = self.waypoints[self.target]
+            self._best_gap = np.inf
+        self._count_progress(target)
         origin = self.waypoints[max(self.target - 1, 0)]
         step = self.planner.agent_step(self.belief, self.i, target, self.rng, origin=origin,
                                        recover=self.tilt_waits >= RECOVER_AFTER)
@@ -195,6 +213,32 @@ class AgentCore:
         if step.state is not None:
             self.belief = step.state
         return np.asarray(step.delta, dtype=float)
+
+    @property
+    def stalled(self) -> bool:
+        """Tell whether the swarm has made no progress for ``stall_turns`` turns."""
+        return self.idle_turns >= self.stall_turns
+
+    def configuration(self) -> Configuration:
+        """Return the swarm as this agent believes it (Eq. 5), as a re-plan request carries it."""
+        return Configuration.from_pose(self.scenario.platform, self.belief.pose(),
+                                       self.belief.agents)
+
+    def _count_progress(self, target: CState) -> None:
+        """Count the turns without progress toward ``target`` (``stall_turns``).
+
+        Progress is the sum of the agents' distances to their places on the way-point, on the
+        shared estimates of this instant (every agent counts on the same data), falling by a
+        step epsilon below its best since the last progress. On the goal nothing is counted.
+        """
+        if self.target == len(self.waypoints) - 1 and self._arrived(target):
+            self.idle_turns, self._best_gap = 0, np.inf
+            return
+        gap = float(np.linalg.norm(self._shared_agents - target.agents, axis=1).sum())
+        if gap <= self._best_gap - self.scenario.limits.step:
+            self.idle_turns, self._best_gap = 0, gap
+        else:
+            self.idle_turns += 1
 
     def _believe(self, peers: dict[int, AgentEstimate]) -> None:
         """Put the belief's agents at the estimates; its load settles on them (Sec. V-C).

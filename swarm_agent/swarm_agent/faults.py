@@ -16,6 +16,10 @@ Pure Python and numpy, no rclpy.
   AgentCore` code over the scenario without them, its own position taken from the agent's
   one filter (the full core's estimate). It holds still until the planner's re-plan for
   exactly that set of agents arrives.
+- :class:`StallWatch`: when the agent counts the swarm stalled on its plan
+  (:attr:`~swarm_agent.core.AgentCore.stalled`), it asks the planner once, for its set of
+  dead agents, for a plan from where the swarm stands (:attr:`~swarm_planner.degraded.
+  ReplanRequest.stalled`). A plan that retires the spares reaches it as a retirement does.
 """
 
 from __future__ import annotations
@@ -25,10 +29,11 @@ import bisect
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_msgs_py.types import (AgentEstimate, Configuration, Scenario, STEP_PERIOD_NS,
-                                 Waypoints)
+from swarm_msgs_py.types import (AgentEstimate, Configuration, LoadPose, Scenario,
+                                 STEP_PERIOD_NS, Waypoints)
 from swarm_planner.cspace import MoveError
-from swarm_planner.degraded import DegradedError, live_agents, reduce, ReplanRequest
+from swarm_planner.degraded import (DegradedError, fit_pose, live_agents, reduce, ReplanRequest,
+                                    without_agents)
 
 from .core import AgentCore, INITIAL_SIGMA
 
@@ -160,6 +165,13 @@ class Takeover:
     seed : int
     previous : Takeover, optional
         The agent's takeover after earlier deaths (its belief is the newer one).
+    plans : dict, optional
+        The re-plans heard so far, by the agents they are for. Agents that vanish because a
+        plan retired them leave a swarm that has its plan already: if this agent's belief
+        cannot settle the load on the agents left (its belief took another rod for free
+        than the requester's did), it believes the plan's start instead, the requester's
+        belief settled on exactly these agents (fig4, kill 2@40, seed 0: agent 1 stranded
+        so after a stall's retirement, and the six stalled for want of it).
 
     Raises
     ------
@@ -168,7 +180,8 @@ class Takeover:
     """
 
     def __init__(self, core: AgentCore, dead: set[int] | frozenset[int], seed: int,
-                 previous: Takeover | None = None) -> None:
+                 previous: Takeover | None = None,
+                 plans: dict[tuple[int, ...], Waypoints] | None = None) -> None:
         self.full = core
         self.dead = tuple(sorted(dead))
         self.live = tuple(live_agents(core.n, self.dead))
@@ -179,14 +192,35 @@ class Takeover:
             agents, pose = core.belief.agents.copy(), core.belief.pose()
         else:
             agents, pose = previous.agents_now(), previous.core.belief.pose()
-        self.bodies = agents
-        self.scenario: Scenario = reduce(core.scenario, self.dead, agents, pose)[0]
         try:
-            self.core = AgentCore(self.r, self.scenario, seed, core.estimator)
-        except MoveError as err:
-            raise DegradedError(f'the load cannot settle on the agents left ({err})') from None
+            self._reduce(agents, pose, seed)
+        except DegradedError:
+            plan = (plans or {}).get(self.live)
+            if plan is None:
+                raise
+            start = plan.configurations[0]
+            agents = agents.copy()
+            agents[list(self.live)] = start.agents
+            pose = fit_pose(without_agents(core.scenario, self.dead, agents, pose).platform,
+                            start)
+            self._reduce(agents, pose, seed)
         self.request = ReplanRequest(core.i, self.dead, Configuration.from_pose(
             core.scenario.platform, pose, agents))
+
+    def _reduce(self, agents: NDArray[np.float64], pose: LoadPose, seed: int) -> None:
+        """Make the reduced scenario and core from a belief of the whole swarm."""
+        self.bodies = agents
+        self.scenario: Scenario = reduce(self.full.scenario, self.dead, agents, pose)[0]
+        try:
+            self.core = AgentCore(self.r, self.scenario, seed, self.full.estimator,
+                                  self.full.stall_turns)
+        except MoveError as err:
+            raise DegradedError(f'the load cannot settle on the agents left ({err})') from None
+
+    def configuration(self) -> Configuration:
+        """Return the believed configuration of the whole swarm (N agents, Eq. 5)."""
+        return Configuration.from_pose(self.full.scenario.platform, self.core.belief.pose(),
+                                       self.agents_now())
 
     def agents_now(self) -> NDArray[np.float64]:
         """Return every agent's position (N, 2) [m] by the belief; the dead where they died."""
@@ -220,3 +254,31 @@ class Takeover:
         self.core.shared = None if shared is None else AgentEstimate(
             self.r, shared.position, shared.covariance, shared.stamp_ns)
         return self.core.turn(reduced)
+
+
+class StallWatch:
+    """Agent i's stall requests: at most one per set of dead agents (the empty set included).
+
+    Parameters
+    ----------
+    agent_id : int
+    """
+
+    def __init__(self, agent_id: int) -> None:
+        self.i = int(agent_id)
+        #: The sets of dead agents for which this agent has asked.
+        self.asked: set[tuple[int, ...]] = set()
+
+    def request(self, full: AgentCore, takeover: Takeover | None) -> ReplanRequest | None:
+        """Return the stall request to send now, or None.
+
+        ``full`` is the agent's core in the whole swarm, ``takeover`` its takeover after
+        deaths (or retirements), if any: whichever steps counts the stall.
+        """
+        mind = full if takeover is None else takeover.core
+        dead = () if takeover is None else takeover.dead
+        if not mind.stalled or dead in self.asked:
+            return None
+        self.asked.add(dead)
+        configuration = full.configuration() if takeover is None else takeover.configuration()
+        return ReplanRequest(self.i, dead, configuration, stalled=True)

@@ -25,9 +25,10 @@ Ids stay the agents' own: a reduced scenario's agent r is agent ``live[r]`` of t
 Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated here)
 -----------------------------------------------------------------------------------
 - a **re-plan request** (an agent to the planner, ``/planner/replan_request``): dims
-  ``requester`` (1), ``dead`` (m), ``c`` (5N); data: the requester's id, the dead agents' ids,
-  then the configuration it believes the swarm is in (Eq. 5, all N agents, the dead ones
-  where they stopped);
+  ``requester`` (1), ``dead`` (m), ``c`` (5N), ``stalled`` (1); data: the requester's id, the
+  dead agents' ids, the configuration it believes the swarm is in (Eq. 5, all N agents, the
+  dead ones where they stopped), then 1 if the swarm stalled on its plan (m may then be 0),
+  else 0;
 - a **re-plan** (the planner to the agents, ``/planner/replan``, latched): dims ``live``
   (M), ``waypoint`` (W), ``c`` (5M); data: the live agents' ids, then the way-points of the
   reduced swarm, one Eq. 5 row each, in the order of ``live``. An agent alive but not in
@@ -239,7 +240,12 @@ REPLAN_TIME_LIMIT = 120.0
 #:   Six agents, six carrying rods: every belief agrees with the truth on which rods carry.
 #:   The swarm has no spare left then: a further carrier's death leaves five (the load
 #:   falls).
-SPARE_POLICIES = ('keep', 'retire')
+#: - ``'retire_on_stall'``: keep the spares while keeping them works; retire them when it
+#:   does not: at the set's attempts after a failed one, and when the swarm stalls on its
+#:   plan (an agent's stall request, :attr:`ReplanRequest.stalled`,
+#:   :data:`swarm_agent.core.STALL_TURNS`), the re-plan from where it stalled is for the
+#:   six carriers. A second death finds a spare while the plan with the spares goes well.
+SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``.
 SPARE_POLICY = 'keep'
 
@@ -406,11 +412,17 @@ class Replanner:
     order : {'tilt', 'arrival'}
         Which request of a set first: the least tilted start (the belief with the load
         settled on the agents left), or the first to arrive.
-    spare_policy : {'keep', 'retire'}
+    spare_policy : {'keep', 'retire', 'retire_on_stall'}
         :data:`SPARE_POLICIES`: with more than six agents left, plan for all of them, or
         retire the spares of the request's settled start and plan for its six carriers (the
-        same load pose: the spares' rods are free). A retiring plan solves the request's set
-        and the set with the spares too (the agents ask again once the spares are gone).
+        same load pose: the spares' rods are free), or keep them until that fails. A retiring
+        plan solves the request's set and the set with the spares too (the agents ask again
+        once the spares are gone).
+
+    Requests are keyed by :attr:`ReplanRequest.key`: a stall request for a set of dead
+    agents is planned apart from the death's. Only ``'retire_on_stall'`` plans stall
+    requests; under the other policies each fails at once (``error``: the policy), so that
+    every request gets its answer.
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = REPLAN_TIME_LIMIT,
@@ -430,8 +442,9 @@ class Replanner:
         self.clock = clock
         #: One entry per attempt: dead, requester, status, planning_s, ...
         self.attempts: list[dict] = []
-        self._untried: dict[tuple[int, ...], list[ReplanRequest]] = {}
-        self._solved: set[tuple[int, ...]] = set()
+        self._untried: dict[RequestKey, list[ReplanRequest]] = {}
+        self._received: dict[RequestKey, dict[int, ReplanRequest]] = {}
+        self._solved: set[RequestKey] = set()
         self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
         # The node takes requests in its callbacks and plans them in a worker thread.
         self._lock = threading.Lock()
@@ -439,13 +452,42 @@ class Replanner:
     def request(self, request: ReplanRequest) -> None:
         """Take a request; one for a set that was planned already is ignored."""
         with self._lock:
-            if request.dead in self._solved:
+            if request.key in self._solved:
                 return
-            queue = self._untried.setdefault(request.dead, [])
+            self._received.setdefault(request.key, {})[request.requester] = request
+            queue = self._untried.setdefault(request.key, [])
+            mode = self._mode(request.key)
             if all(r.requester != request.requester for r in queue) and not any(
-                    a['dead'] == list(request.dead) and a['requester'] == request.requester
-                    for a in self.attempts):
+                    _key(a) == request.key and a['requester'] == request.requester
+                    and a['mode'] == mode for a in self.attempts):
                 queue.append(request)
+
+    def _modes(self, key: RequestKey) -> tuple[str, ...]:
+        """Return how the attempts of a key treat the spares, mode after mode.
+
+        Each mode's attempts go through every requester before the next mode's begin:
+        ``'keep'``, ``'retire'``, or ``'refused'`` (a stall under a policy that does not
+        plan stalls: the attempt fails at once, so that the request has its answer).
+        """
+        if key[1]:
+            return ('retire',) if self.spare_policy == 'retire_on_stall' else ('refused',)
+        if self.spare_policy == 'retire_on_stall':
+            return ('keep', 'retire')
+        return (self.spare_policy,)
+
+    def _tried(self, key: RequestKey, mode: str) -> set[int]:
+        """Return the requesters whose attempt of ``key`` in ``mode`` failed."""
+        return {a['requester'] for a in self.attempts
+                if _key(a) == key and a['mode'] == mode and a['status'] == 'failed'}
+
+    def _mode(self, key: RequestKey) -> str:
+        """Return the mode of the key's next attempt: the first not yet tried by all."""
+        modes = self._modes(key)
+        everybody = set(live_agents(self.scenario.n_agents, key[0]))
+        for mode in modes[:-1]:
+            if not self._tried(key, mode) >= everybody:
+                return mode
+        return modes[-1]
 
     def records(self) -> list[dict]:
         """Return a copy of every attempt's record (one may still be planning)."""
@@ -480,34 +522,40 @@ class Replanner:
         return self._tilts[key]
 
     def _next_request(self) -> ReplanRequest | None:
-        for dead in sorted(self._untried, key=len, reverse=True):
-            queue = self._untried[dead]
-            if dead in self._solved or not queue:
+        for key in sorted(self._untried, key=lambda k: (len(k[0]), k[1]), reverse=True):
+            queue = self._untried[key]
+            if key in self._solved or not queue:
                 continue
             if self.order == 'tilt':
                 queue.sort(key=lambda r: (self._start_tilt(r), r.requester))
             request = queue.pop(0)
             if not self.retry:
                 queue.clear()
-                self._solved.add(dead)   # tried: no other attempt for this set
+                self._solved.add(key)   # tried: no other attempt for this set
             return request
         return None
 
     def attempt(self, request: ReplanRequest) -> tuple[dict, tuple[int, ...], Waypoints | None]:
         """Plan one request; return its record, the live agents and the plan (None: failed)."""
-        record = {'dead': list(request.dead), 'requester': request.requester,
-                  'status': 'planning'}
         with self._lock:
+            mode = self._mode(request.key)
+            record = {'dead': list(request.dead), 'stalled': request.stalled,
+                      'requester': request.requester, 'mode': mode, 'status': 'planning'}
             self.attempts.append(record)
             seed = self.seed + len(self.attempts)
         live = tuple(live_agents(self.scenario.n_agents, request.dead))
         out = request.dead
         tic, cpu = time.monotonic(), time.process_time()
         try:
+            if mode == 'refused':
+                raise RuntimeError(f'stall requests are not planned under the spare policy '
+                                   f'{self.spare_policy!r}')
             c = request.configuration
             pose = fit_pose(self.scenario.platform, c)
             reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
-            retired = spares(start, live) if self.spare_policy == 'retire' else ()
+            retired = spares(start, live) if mode == 'retire' else ()
+            if request.stalled and not retired:
+                raise RuntimeError('the swarm stalled with no spare to retire')
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
                 # the same pose (the settle re-solves it).
@@ -522,11 +570,14 @@ class Replanner:
             with self._lock:
                 record.update(status='failed', planning_s=time.monotonic() - tic,
                               cpu_s=time.process_time() - cpu, error=str(err))
+                if self.retry and self._mode(request.key) != mode:
+                    # Every requester has failed in this mode: each is tried in the next.
+                    self._untried[request.key] = list(self._received[request.key].values())
             return dict(record), live, None
         with self._lock:
-            for dead in {request.dead, out}:
-                self._solved.add(dead)
-                self._untried.pop(dead, None)
+            for key in {request.key, (out, False)}:
+                self._solved.add(key)
+                self._untried.pop(key, None)
             record.update(status='published', planning_s=time.monotonic() - tic,
                           cpu_s=time.process_time() - cpu,
                           waypoints=len(waypoints.configurations))
@@ -537,22 +588,29 @@ class Replanner:
         """Plan one attempt's start with Swarm-CPRM (:func:`replan`), its notes in ``record``."""
         return replan(planner, reduced, start, seed, self.time_limit, self.clock, info=record)
 
-    def exhausted(self, dead: Iterable[int]) -> bool:
+    def exhausted(self, dead: Iterable[int], stalled: bool = False) -> bool:
         """Tell whether the set ``dead`` will get no plan: no request of it is left to try.
 
         True once an attempt for the set has failed and none succeeded, none is running and
         none is queued, and no further request can come: every agent left has had its attempt
-        (or, without ``retry``, the first attempt was final). An agent that never asks (its
-        belief could not settle) keeps the set open; the sim's hold limit covers that.
+        in the last mode (:meth:`_modes`; without ``retry``, the first attempt was final). An
+        agent that never asks (its belief could not settle) keeps the set open; the sim's
+        hold limit covers that. ``stalled``: the set's stall requests instead (their failure
+        leaves the swarm on its plan, a death's ends the run); the agents that asked are
+        all that is waited for, since not every agent need count the stall.
         """
-        dead = tuple(sorted(int(i) for i in dead))
+        key = (tuple(sorted(int(i) for i in dead)), bool(stalled))
         with self._lock:
-            mine = [a for a in self.attempts if tuple(a['dead']) == dead]
-            if not mine or dead in self._untried and self._untried[dead] \
-                    or any(a['status'] != 'failed' for a in mine):
+            mine = [a for a in self.attempts if _key(a) == key]
+            if not mine or self._untried.get(key) or any(a['status'] != 'failed'
+                                                         for a in mine):
                 return False
-            tried = {a['requester'] for a in mine}
-            return not self.retry or tried >= set(live_agents(self.scenario.n_agents, dead))
+            if not self.retry:
+                return True
+            last = self._modes(key)[-1]
+            asked = (set(self._received.get(key, {})) if key[1]
+                     else set(live_agents(self.scenario.n_agents, key[0])))
+            return self._tried(key, last) >= asked
 
     def run(self) -> list[tuple[dict, tuple[int, ...], Waypoints | None]]:
         """Plan the queued requests until each set has a plan or no request is left."""
@@ -564,22 +622,40 @@ class Replanner:
 
 # --- messages ----------------------------------------------------------------------------------
 
+#: A request's key (:attr:`ReplanRequest.key`): the dead agents, and whether it is a stall's.
+RequestKey = tuple[tuple[int, ...], bool]
+
+
+def _key(record: dict) -> RequestKey:
+    """Return the key of an attempt's record."""
+    return tuple(record['dead']), bool(record['stalled'])
+
+
 @dataclass(frozen=True)
 class ReplanRequest:
-    """An agent's request for a plan without the dead agents.
+    """An agent's request for a plan without the dead agents, or from where the swarm stalled.
 
     Attributes
     ----------
     requester : int
     dead : tuple of int
-        Sorted.
+        Sorted. Empty only for a stall request.
     configuration : Configuration
         The requester's belief of the whole swarm (N agents, Eq. 5).
+    stalled : bool
+        The swarm made no progress on its plan (:data:`swarm_agent.core.STALL_TURNS`): a plan
+        from where it stands, retiring the spares (``spare_policy='retire_on_stall'``).
     """
 
     requester: int
     dead: tuple[int, ...]
     configuration: Configuration
+    stalled: bool = False
+
+    @property
+    def key(self) -> RequestKey:
+        """Return what the planner plans the request under: (dead, stalled)."""
+        return self.dead, self.stalled
 
 
 def _dims(*pairs: tuple[str, int]) -> list[MultiArrayDimension]:
@@ -614,41 +690,51 @@ def request_to_msg(request: ReplanRequest) -> Float64MultiArray:
     """Encode a re-plan request."""
     c = request.configuration.as_vector()
     msg = Float64MultiArray()
-    msg.layout.dim = _dims(('requester', 1), ('dead', len(request.dead)), ('c', c.size))
-    msg.data = [float(request.requester), *map(float, request.dead), *c.tolist()]
+    msg.layout.dim = _dims(('requester', 1), ('dead', len(request.dead)), ('c', c.size),
+                           ('stalled', 1))
+    msg.data = [float(request.requester), *map(float, request.dead), *c.tolist(),
+                float(request.stalled)]
     return msg
 
 
 def request_from_msg(msg: Float64MultiArray, n_agents: int) -> ReplanRequest:
     """Decode and validate a re-plan request of a swarm of ``n_agents``."""
-    sizes, data = _layout(msg, ('requester', 'dead', 'c'))
-    if sizes[0] != 1 or sizes[2] != 5 * n_agents or sum(sizes) != data.size:
-        raise ContractError('layout.dim', f'expected sizes (1, m, {5 * n_agents}) covering '
+    sizes, data = _layout(msg, ('requester', 'dead', 'c', 'stalled'))
+    if sizes[0] != 1 or sizes[2] != 5 * n_agents or sizes[3] != 1 or sum(sizes) != data.size:
+        raise ContractError('layout.dim', f'expected sizes (1, m, {5 * n_agents}, 1) covering '
                             f'the data, got {sizes} for {data.size} values')
-    requester, dead, c = np.split(data, np.cumsum(sizes)[:-1])
+    requester, dead, c, flag = np.split(data, np.cumsum(sizes)[:-1])
     who = _ids(requester, n_agents, 'requester')[0]
     gone = _ids(dead, n_agents, 'dead')
-    if not gone or who in gone:
+    if flag[0] not in (0.0, 1.0):
+        raise ContractError('stalled', f'expected 0 or 1, got {flag[0]}')
+    stalled = bool(flag[0])
+    if (not gone and not stalled) or who in gone:
         raise ContractError('dead', f'expected dead agents other than the requester {who}, '
                             f'got {list(gone)}')
-    return ReplanRequest(who, tuple(sorted(gone)), Configuration.from_vector(c))
+    return ReplanRequest(who, tuple(sorted(gone)), Configuration.from_vector(c), stalled)
 
 
-def failure_to_msg(dead: Sequence[int]) -> Float64MultiArray:
-    """Encode the planner's word that the set ``dead`` will get no plan (``REPLAN_FAILED``)."""
+def failure_to_msg(dead: Sequence[int], stalled: bool = False) -> Float64MultiArray:
+    """Encode the planner's word that the set ``dead`` will get no plan (``REPLAN_FAILED``).
+
+    ``stalled``: the word is about the set's stall request (the swarm stays on its plan).
+    """
     msg = Float64MultiArray()
-    msg.layout.dim = _dims(('dead', len(dead)))
-    msg.data = [float(i) for i in sorted(dead)]
+    msg.layout.dim = _dims(('dead', len(dead)), ('stalled', 1))
+    msg.data = [*(float(i) for i in sorted(dead)), float(stalled)]
     return msg
 
 
-def failure_from_msg(msg: Float64MultiArray, n_agents: int) -> tuple[int, ...]:
-    """Decode and validate a re-plan failure; returns the dead agents' ids, sorted."""
-    sizes, data = _layout(msg, ('dead',))
-    if sizes[0] != data.size or data.size == 0:
-        raise ContractError('layout.dim', f'expected one dimension of at least one dead agent '
-                            f'covering the data, got {sizes} for {data.size} values')
-    return tuple(sorted(_ids(data, n_agents, 'dead')))
+def failure_from_msg(msg: Float64MultiArray, n_agents: int) -> RequestKey:
+    """Decode and validate a re-plan failure; returns its key (the dead agents, stalled)."""
+    sizes, data = _layout(msg, ('dead', 'stalled'))
+    if sizes[1] != 1 or sum(sizes) != data.size or data[-1] not in (0.0, 1.0) or (
+            sizes[0] == 0 and data[-1] == 0.0):
+        raise ContractError('layout.dim', f'expected the dead agents (at least one unless '
+                            f'stalled) and a stalled flag of 0 or 1, got {sizes} for '
+                            f'{data.tolist()}')
+    return tuple(sorted(_ids(data[:-1], n_agents, 'dead'))), bool(data[-1])
 
 
 def plan_to_msg(live: Sequence[int], waypoints: Waypoints) -> Float64MultiArray:

@@ -20,7 +20,10 @@ every agent left has had its attempt and all failed, it says so, latched, on
 ``/planner/replan_failed`` (the set of dead agents), and the sim ends the run (``no_plan``).
 ``spare_policy`` (:data:`swarm_planner.degraded.SPARE_POLICIES`): with ``retire``, a re-plan
 with more than six agents left is for the six carriers of its start, and the agents it
-leaves out let go of their rods and park.
+leaves out let go of their rods and park; with ``retire_on_stall`` the spares are kept until
+an attempt fails or the swarm stalls on its plan. An agent that counts the swarm stalled
+asks with a stall request; each gets its answer, a plan retiring the spares or, in one
+attempt, the failure (flagged ``stalled``: the swarm stays on its plan).
 ``result_path``: on shutdown, a JSON file listing the re-plans.
 """
 
@@ -138,17 +141,18 @@ class PlannerNode(Node):
                 if request is None:
                     self._worker = None
                     return
-            self.get_logger().info(f'planning without agents {list(request.dead)} from agent '
-                                   f'{request.requester}\'s belief')
+            what = (f'{"the stall " if request.stalled else ""}without agents '
+                    f'{list(request.dead)}')
+            self.get_logger().info(f'planning {what} from agent {request.requester}\'s belief')
             record, live, waypoints = self.replanner.attempt(request)
             if waypoints is None:
-                self.get_logger().error(f'no plan without agents {list(request.dead)} from '
-                                        f'agent {request.requester}\'s belief: '
-                                        f'{record["error"]}')
-                if self.replanner.exhausted(request.dead):
-                    self.get_logger().error(f'no plan will come without agents '
-                                            f'{list(request.dead)}: every request failed')
-                    self.failed_pub.publish(failure_to_msg(request.dead))
+                self.get_logger().error(f'no plan {what} from agent {request.requester}\'s '
+                                        f'belief: {record["error"]}')
+                if self.replanner.exhausted(request.dead, request.stalled):
+                    self.get_logger().error(f'no plan will come {what}' + (
+                        ': the swarm stays on its plan' if request.stalled else
+                        ': every request failed'))
+                    self.failed_pub.publish(failure_to_msg(request.dead, request.stalled))
                 continue
             self.replan_pub.publish(plan_to_msg(live, waypoints))
             self.get_logger().info(f're-planned for agents {list(live)}: '

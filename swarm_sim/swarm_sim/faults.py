@@ -164,7 +164,9 @@ class ReplanHold:
     ended the run (kill 2@30, seeds 4, 6 and 8 of 10, commit 626de14). So the sim holds
     between two time-steps from the first request for its own set of dead agents until the
     plan for its live agents is out, for at most ``limit`` seconds (wall clock; then it goes
-    on, and the agents keep holding still until a plan comes).
+    on, and the agents keep holding still until a plan comes). A stall request
+    (:attr:`swarm_planner.degraded.ReplanRequest.stalled`) holds it likewise until it is
+    answered: by a plan that retires the spares, or the planner's word that none comes.
 
     Parameters
     ----------
@@ -178,15 +180,31 @@ class ReplanHold:
         self.limit = float(limit)
         self.requested: set[tuple[int, ...]] = set()
         self.planned: set[tuple[int, ...]] = set()
+        #: The sets of a stall request (the agents' dead, the retired among them) awaiting
+        #: their answer, and those answered (a late request of one is not waited for).
+        self.stalls: set[tuple[int, ...]] = set()
+        self.answered: set[tuple[int, ...]] = set()
         self.since: float | None = None     #: when the current hold began [s, monotonic]
         self.holds = 0
         self.held_s = 0.0
         self.gave_up = 0
 
+    def stalled(self, dead: tuple[int, ...]) -> None:
+        """Hold for the stall request of the set ``dead``, until it is answered."""
+        if dead not in self.answered:
+            self.stalls.add(dead)
+
+    def answer_stalls(self, dead: tuple[int, ...] | None = None) -> None:
+        """Mark the stall request of ``dead`` answered (None: all of them, by a plan)."""
+        done = set(self.stalls) if dead is None else {dead}
+        self.answered |= done
+        self.stalls -= done
+
     def hold(self, dead: list[int], live: list[int], now: float) -> bool:
         """Tell whether the next time-step waits (and account for the hold)."""
-        waiting = (self.limit > 0.0 and tuple(sorted(dead)) in self.requested
-                   and tuple(live) not in self.planned)
+        waiting = self.limit > 0.0 and (tuple(sorted(dead)) in self.requested
+                                        and tuple(live) not in self.planned
+                                        or bool(self.stalls))
         if waiting and self.since is None:
             self.since, self.holds = now, self.holds + 1
         if waiting and now - self.since <= self.limit:
@@ -196,6 +214,7 @@ class ReplanHold:
             self.gave_up += waiting
             self.since = None
             self.requested.discard(tuple(sorted(dead)))   # given up on: do not hold again
+            self.answer_stalls()
         return False
 
     def as_dict(self) -> dict:

@@ -21,6 +21,12 @@ notice them gone from their bearings at the next step, as a death. When every ag
 asked and every attempt failed (:meth:`~swarm_planner.degraded.Replanner.exhausted`), nobody
 can move again and the run ends there (``reason='no_plan'``), as the sim node's does. With no
 kills the run is bit for bit the one without them.
+
+Stalls: with a ``replanner``, an agent that counts the swarm stalled on its plan sends its
+stall request (:class:`swarm_agent.faults.StallWatch`) after its turn, as the agent node
+does; it is planned before the next step (the sim node holds its clock for it), and a plan
+that retires the spares retires them as above. A stall request that fails leaves the swarm
+on its plan.
 """
 
 from __future__ import annotations
@@ -30,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm_agent.core import AgentCore, DEFAULT_ESTIMATOR
-from swarm_agent.faults import Takeover
+from swarm_agent.core import AgentCore, DEFAULT_ESTIMATOR, STALL_TURNS
+from swarm_agent.faults import StallWatch, Takeover
 from swarm_msgs_py.types import AgentEstimate, PlanarStep, Scenario, STEP_PERIOD_NS, Waypoints
 from swarm_planner.degraded import DegradedError, Replanner, retired_agents
 
@@ -62,7 +68,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                   max_steps: int | None = None,
                   estimator: str = DEFAULT_ESTIMATOR,
                   kills: dict[int, int] | None = None, replan_delay: int = 0,
-                  replanner: Replanner | None = None) -> InProcessRun:
+                  replanner: Replanner | None = None,
+                  stall_turns: int = STALL_TURNS) -> InProcessRun:
     """Run the scenario in-process from a plan; return the outcome and the traces.
 
     Parameters
@@ -73,13 +80,16 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         Time-steps from a death's re-plan requests to the plan's arrival (the agents hold
         still meanwhile).
     replanner : Replanner, optional
-        The planner's side of a re-plan (default ``Replanner(scenario, seed)``).
+        The planner's side of a re-plan (default ``Replanner(scenario, seed)`` with
+        ``kills``; without kills and without a replanner nobody asks for a stall's plan).
+    stall_turns : int
+        The agents' :attr:`~swarm_agent.core.AgentCore.stall_turns`.
     """
     started = time.perf_counter()
     kills = dict(kills or {})
     world = FaultWorld(SimWorld(scenario, np.random.default_rng(seed)))
     n = scenario.n_agents
-    agents = [AgentCore(i, scenario, seed, estimator) for i in range(n)]
+    agents = [AgentCore(i, scenario, seed, estimator, stall_turns) for i in range(n)]
     for core in agents:
         core.set_plan(plan)
     if kills and replanner is None:
@@ -87,6 +97,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     dead: list[set[int]] = [set() for _ in range(n)]
     takeovers: list[Takeover | None] = [None] * n
     stranded = [False] * n
+    watches = [StallWatch(i) for i in range(n)]
     arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
     limit = max_steps or scenario.limits.max_steps
     out = InProcessRun(summary={})
@@ -106,7 +117,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 out.events.append({'event': 'dead', 'agent': i, 'peers': sorted(gone),
                                    'step': world.k})
                 try:
-                    takeovers[i] = Takeover(core, dead[i], seed, takeovers[i])
+                    heard = {live: wp for when, live, wp in arriving if when <= world.k}
+                    takeovers[i] = Takeover(core, dead[i], seed, takeovers[i], heard)
                     replanner.request(takeovers[i].request)
                 except DegradedError as err:
                     takeovers[i], stranded[i] = None, True
@@ -155,12 +167,18 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             else:
                 delta, release = agents[i].turn(peers), agents[i].last_release
             out.turn_s.append(time.perf_counter() - tic)
+            if replanner is not None and not stranded[i]:
+                stall = watches[i].request(agents[i], takeovers[i])
+                if stall is not None:
+                    out.events.append({'event': 'stalled', 'agent': i, 'step': world.k,
+                                       'dead': list(stall.dead)})
+                    replanner.request(stall)
             odometry = world.apply(i, delta, release)
             shared[i] = agents[i].predict(PlanarStep(i, odometry, t_next),
                                           world.fix(i, t_next))
         if world.fallen:
             break
         world.end_step()
-    out.summary = world.summary() if kills else world.world.summary()
+    out.summary = world.summary() if kills or world.retired else world.world.summary()
     out.wall_s = time.perf_counter() - started
     return out

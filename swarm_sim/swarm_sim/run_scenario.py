@@ -6,7 +6,7 @@
                  [--domain-id D] [--plan PLAN.json] [--timeout SECONDS]
                  [--fault kill:AGENT@STEP | silence:AGENT@STEP+STEPS | drop:P ...]
                  [--liveness-timeout S] [--turn-timeout S] [--replan-time-limit S]
-                 [--spare-policy keep|retire]
+                 [--spare-policy keep|retire|retire_on_stall] [--stall-turns N]
 
 Starts ``sim``, ``planner`` and one ``agent`` process per robot (no ros2 launch), each in its
 own session and all in one ROS domain of their own; records every topic of that domain into a
@@ -54,7 +54,7 @@ from std_msgs.msg import Float64MultiArray
 from tqdm import tqdm
 
 from swarm_agent.agent_node import LIVENESS_TIMEOUT
-from swarm_agent.core import DEFAULT_ESTIMATOR, ESTIMATORS
+from swarm_agent.core import DEFAULT_ESTIMATOR, ESTIMATORS, STALL_TURNS
 from swarm_msgs_py import topics
 from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import ScenarioError
@@ -118,6 +118,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument('--replan-time-limit', type=float, default=None,
                         help='the planner\'s budget [s] for a re-plan (default: the planner '
                         'node\'s, 60 s)')
+    parser.add_argument('--stall-turns', type=int, default=None,
+                        help='turns without progress on the plan after which an agent asks for '
+                        f'a plan from where the swarm stands (default: the agent node\'s, '
+                        f'{STALL_TURNS})')
     parser.add_argument('--spare-policy', choices=SPARE_POLICIES, default=None,
                         help='what a re-plan does with the spare agents when more than six are '
                         f'left (default: the planner node\'s, {SPARE_POLICY})')
@@ -136,6 +140,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         value = getattr(args, name)
         if value is not None and not value > 0:
             parser.error(f'--{name.replace("_", "-")} must be > 0, got {value}')
+    if args.stall_turns is not None and args.stall_turns < 1:
+        parser.error(f'--stall-turns must be >= 1, got {args.stall_turns}')
     if (args.liveness_timeout or LIVENESS_TIMEOUT) >= (args.turn_timeout or TURN_TIMEOUT):
         parser.error('--liveness-timeout must be below --turn-timeout (a turn may wait for '
                      'one expired update)')
@@ -165,15 +171,16 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
                     turn_timeout: float | None = None,
                     replan_time_limit: float | None = None,
                     estimator: str = DEFAULT_ESTIMATOR,
-                    spare_policy: str | None = None) -> dict[str, list[str]]:
+                    spare_policy: str | None = None,
+                    stall_turns: int | None = None) -> dict[str, list[str]]:
     """Return the argv of every process of a live run: planner, one agent each, sim (last).
 
     ``extra_subscribers`` is how many more subscribers (a recorder) the sim waits for on each
     of its topics before step 0; ``plan_file`` makes the planner publish a saved plan;
     ``estimator`` is the agents' localization; ``faults`` sets the agents' ``silence`` and
     the publishers' ``drop_probability`` (the kills are the caller's); ``results_dir`` gets
-    each agent's and the planner's result file (``<name>.json``); the timeouts and the
-    re-plan's ``spare_policy`` are the nodes' defaults unless given.
+    each agent's and the planner's result file (``<name>.json``); the timeouts, the agents'
+    ``stall_turns`` and the re-plan's ``spare_policy`` are the nodes' defaults unless given.
     """
     faults = faults or FaultPlan()
     common = {'scenario': str(scenario_path), 'seed': seed}
@@ -189,6 +196,8 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
         agent = {**common, 'agent_id': i, 'estimator': estimator}
         if liveness_timeout is not None:
             agent['liveness_timeout'] = float(liveness_timeout)
+        if stall_turns is not None:
+            agent['stall_turns'] = int(stall_turns)
         if i in faults.silences:
             agent['silence'] = faults.silences[i].param
             agent['silent_hold'] = faults.silent_hold
@@ -281,7 +290,7 @@ def run(args: argparse.Namespace) -> dict:
                                liveness_timeout=args.liveness_timeout,
                                turn_timeout=args.turn_timeout,
                                replan_time_limit=args.replan_time_limit,
-                               spare_policy=args.spare_policy,
+                               spare_policy=args.spare_policy, stall_turns=args.stall_turns,
                                estimator=args.estimator)
     processes: dict[str, NodeProcess] = {}
     kills = dict(faults.kills)          # agent -> step, until done

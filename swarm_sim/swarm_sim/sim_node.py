@@ -39,7 +39,9 @@ Between two steps the sim holds its clock while the agents left wait for their r
 the first request for its set of dead agents until the plan for its live agents is out, at
 most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`). When the planner says
 that no plan will come for the sim's set of dead agents (every request failed), the swarm
-cannot move again and the run ends there (``no_plan``).
+cannot move again and the run ends there (``no_plan``). An agent's stall request holds the
+clock too, until its answer: a plan that retires the spares, or the word that none comes
+(the swarm then goes on with its plan).
 ``drop_probability`` loses each bearings message with that probability (seeded by ``seed``,
 :class:`swarm_agent.faults.Dropper`); the truth is drawn first, so the physics does not
 depend on it. The agents' ``liveness_timeout`` must be well below ``turn_timeout``: a turn
@@ -334,9 +336,13 @@ class SimNode(Node):
 
     def _on_replan_request(self, msg: Float64MultiArray) -> None:
         try:
-            self.replan_hold.requested.add(request_from_msg(msg, self.n).dead)
+            request = request_from_msg(msg, self.n)
         except ContractError:
             return   # the planner counts and logs bad requests
+        if request.stalled:
+            self.replan_hold.stalled(request.dead)
+        else:
+            self.replan_hold.requested.add(request.dead)
 
     def _on_replan(self, msg: Float64MultiArray) -> None:
         try:
@@ -345,10 +351,13 @@ class SimNode(Node):
             return
         # A plan that leaves live agents out retires them (the planner's spare_policy): they
         # let go of their rods and park, as in a death (FaultWorld.retire).
-        for i in retired_agents(self.world.live, live):
+        retiring = retired_agents(self.world.live, live)
+        for i in retiring:
             self._declare_dead(i, 'retired')
             if self.done:
                 return
+        if retiring:
+            self.replan_hold.answer_stalls()   # a stall's plan retires the spares
         self.replan_hold.planned.add(tuple(live))
         if self.held and not self._hold():
             self._begin_step()
@@ -356,8 +365,14 @@ class SimNode(Node):
     def _on_replan_failed(self, msg: Float64MultiArray) -> None:
         """End the run if the planner gave up on our set of dead agents (no plan will come)."""
         try:
-            dead = failure_from_msg(msg, self.n)
+            dead, stalled = failure_from_msg(msg, self.n)
         except ContractError:
+            return
+        if stalled:
+            # No plan from where the swarm stalled: it stays on its plan, the clock goes on.
+            self.replan_hold.answer_stalls(dead)
+            if self.held and not self._hold():
+                self._begin_step()
             return
         if self.done or not self.world.give_up(dead):
             return   # an older set's failure: a plan for the agents left may still come

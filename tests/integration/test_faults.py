@@ -148,6 +148,41 @@ def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_
     assert 'did not reach the goal (no_plan)' in result.stdout
 
 
+def test_a_stalled_swarm_asks_and_its_spares_are_retired(oct8, oct8_plan, domain_id, tmp_path):
+    """The stall's wiring live: the request, the sim's hold, the plan for the six, retirement.
+
+    The plan's goal is past the wall (``test_stall.plan_into_the_wall``): the swarm stalls
+    there and asks; the plan from where it stands is for the six carriers of the requester's
+    belief. Whether the six then reach depends on which agent's request the planner took
+    first (in-process, all of them are queued at once and the least tilted is planned);
+    what is asserted is the protocol, and that every request was answered.
+    """
+    plan = load_plan_file(oct8_plan, 8).as_matrix()
+    plan[1, 1:16:2] += 0.9
+    plan[1, 17::3] += 0.9
+    walled = tmp_path / 'plan.json'
+    walled.write_text(json.dumps({'waypoints': plan.tolist()}))
+    out = tmp_path / 'run'
+    result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
+                          str(walled), '--spare-policy', 'retire_on_stall', '--stall-turns',
+                          '30', '--replan-time-limit', '60', timeout=300.0)
+    report = read_report(out, result)
+    first, *later = report['replan_details']
+    assert first['stalled'] and first['status'] == 'published' and first['dead'] == []
+    retired = first['retired']
+    assert len(retired) == 2 and sorted(map(int, report['retired'])) == retired
+    # The six that carry on stalled again, if at all, with no spare left: answered, failed.
+    assert all(r['stalled'] and r['status'] == 'failed' and r['dead'] == retired
+               and 'no spare' in r['error'] for r in later)
+    for i, agent in report['agent_results'].items():
+        events = [e['event'] for e in agent['events']]
+        assert events[0] == 'stall_requested', (i, events)
+        if int(i) not in retired:   # it saw the spares vanish and took the six's plan
+            assert 'replan_received' in events, (i, events)
+    assert report['replan_hold']['holds'] >= 1 and report['replan_hold']['gave_up'] == 0
+    assert report['reason'] in ('goal', 'step_limit')
+
+
 # --- an agent goes silent; a lossy network -------------------------------------------------------
 
 def test_a_silent_agent_is_lost_then_found_and_its_covariance_grows(

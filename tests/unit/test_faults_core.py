@@ -158,6 +158,14 @@ def test_replan_messages_round_trip_and_reject_what_is_malformed(oct8):
     bad = request_to_msg(ReplanRequest(2, (2,), c))   # the requester is not dead
     with pytest.raises(ContractError):
         request_from_msg(bad, 8)
+    # A stall request may name no dead agent; any other request must.
+    stall = request_from_msg(request_to_msg(ReplanRequest(2, (), c, stalled=True)), 8)
+    assert stall.stalled and stall.dead == () and stall.key == ((), True)
+    for flag, why in ((0.0, 'expected dead agents'), (0.5, 'expected 0 or 1')):
+        bad = request_to_msg(ReplanRequest(2, (), c, stalled=True))
+        bad.data[-1] = flag
+        with pytest.raises(ContractError, match=why):
+            request_from_msg(bad, 8)
     bad = plan_to_msg(live, wp)
     bad.data[0] = 0.5   # not an id
     with pytest.raises(ContractError):
@@ -274,6 +282,30 @@ def test_takeover_holds_still_until_the_plan_for_exactly_the_live_agents(oct8):
     np.testing.assert_array_equal(second.bodies[0], take.bodies[0])
     np.testing.assert_array_equal(second.bodies[1:], take.core.belief.agents)
     assert len(second.scenario.obstacles) == len(oct8.obstacles) + 2
+
+
+def test_a_takeover_that_cannot_settle_believes_the_plan_for_its_agents(oct8):
+    """After a retirement the plan is known: a belief that cannot settle takes its start."""
+    gone = {1, 2}                              # a carrier and a free rod: rod 5 must carry
+    requester = AgentCore(3, oct8, seed=0)
+    assert not requester.belief.carrying[5]
+    planned = Takeover(requester, gone, seed=0)    # from the deployment the load settles
+    plan = Waypoints((planned.core.belief.configuration(),) * 2)
+    # This agent believes agent 5 stands 4 cm further out: the load cannot sink onto it.
+    core = AgentCore(3, oct8, seed=0)
+    s = core.belief
+    out = s.agents.copy()
+    out[5] -= 0.04 * s.rods[5, :2] / np.linalg.norm(s.rods[5, :2])
+    core.belief = core.space.state(out, s.pose(), s.carriers)
+    with pytest.raises(DegradedError):
+        Takeover(core, gone, seed=0)
+    take = Takeover(core, gone, seed=0, plans={planned.live: plan})
+    assert take.live == planned.live and take.offer(take.live, plan)
+    np.testing.assert_allclose(take.core.belief.agents, planned.core.belief.agents, atol=1e-9)
+    np.testing.assert_allclose(take.core.belief.position, planned.core.belief.position,
+                               atol=1e-9)
+    with pytest.raises(DegradedError):         # a plan for other agents does not help
+        Takeover(core, gone, seed=0, plans={(0, 1, 2, 3, 4, 5): plan})
 
 
 # --- the re-plan: its goal, which request, and a death in-process ------------------------------
@@ -569,6 +601,22 @@ def test_the_sim_holds_its_clock_from_the_request_until_the_plan_is_out():
     assert not ReplanHold(limit=0.0).hold([2], live, 0.0)
     with pytest.raises(ValueError):
         ReplanHold(-1.0)
+
+
+def test_the_sim_holds_its_clock_for_a_stall_request_until_it_is_answered():
+    hold = ReplanHold(limit=60.0)
+    everybody = list(range(8))
+    hold.stalled(())                                        # nobody died; the swarm stalled
+    assert hold.hold([], everybody, 0.0) and hold.hold([], everybody, 5.0)
+    hold.answer_stalls()                                    # a plan retiring the spares
+    assert not hold.hold([], [0, 1, 2, 3, 4, 5], 6.0)
+    hold.stalled(())                                        # a late request of the same set
+    assert not hold.hold([], [0, 1, 2, 3, 4, 5], 7.0)
+    hold.stalled((6, 7))                                    # the six stall: no spare, a failure
+    assert hold.hold([], [0, 1, 2, 3, 4, 5], 8.0)
+    hold.answer_stalls((6, 7))
+    assert not hold.hold([], [0, 1, 2, 3, 4, 5], 9.0)
+    assert hold.as_dict() == {'holds': 2, 'held_s': 7.0, 'gave_up': 0}
 
 
 # --- the spare policy: retire the agents whose rods are free in the re-plan's start ------------

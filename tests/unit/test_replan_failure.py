@@ -67,18 +67,63 @@ def test_a_set_with_a_plan_or_an_attempt_left_is_not_given_up(oct8):
 
 
 def test_the_failure_message_round_trips_and_rejects_what_is_malformed():
-    assert failure_from_msg(failure_to_msg([5, 2]), 8) == (2, 5)
-    good = failure_to_msg([2])
-    for data, why in (([], 'at least one'), ([8.0], 'agent ids in 0..7'),
-                      ([2.0, 2.0], 'repeated'), ([1.5], 'agent ids')):
+    assert failure_from_msg(failure_to_msg([5, 2]), 8) == ((2, 5), False)
+    assert failure_from_msg(failure_to_msg([], stalled=True), 8) == ((), True)
+    for data, why in (([0.0], 'at least one'), ([8.0, 0.0], 'agent ids in 0..7'),
+                      ([2.0, 2.0, 0.0], 'repeated'), ([1.5, 0.0], 'agent ids'),
+                      ([2.0, 0.5], 'stalled flag')):
         msg = failure_to_msg([2])
         msg.data = data
-        msg.layout.dim[0].size = len(data)
+        msg.layout.dim[0].size = len(data) - 1
         with pytest.raises(ContractError, match=why):
             failure_from_msg(msg, 8)
+    good = failure_to_msg([2])
     good.layout.dim[0].label = 'live'
     with pytest.raises(ContractError, match='labelled'):
         failure_from_msg(good, 8)
+
+
+def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
+    """Only 'retire_on_stall' plans a stall; under 'keep' it fails at once, as its own set."""
+    live = live_agents(oct8.n_agents, DEAD)
+    keep = Replanner(oct8, seed=0, time_limit=30.0)
+    stall = ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration, stalled=True)
+    keep.request(stall)
+    (record, _, plan), = keep.run()
+    assert plan is None and record['stalled'] and 'spare policy' in record['error']
+    assert keep.exhausted(DEAD, stalled=True) and not keep.exhausted(DEAD)
+    keep.request(request(oct8, live[0]))                 # the death's request: its own key
+    assert [r['status'] for r, _, _ in keep.run()] == ['published']
+
+    adaptive = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='retire_on_stall')
+    adaptive.request(stall)
+    (record, planned, plan), = adaptive.run()
+    # The spares of the stalled start are retired: the plan is for its six carriers.
+    assert record['status'] == 'published' and len(record['retired']) == 1
+    assert len(planned) == 6 and set(planned) | set(record['retired']) == set(live)
+    assert not adaptive.exhausted(DEAD, stalled=True)
+    adaptive.request(stall)                               # answered: not planned again
+    assert adaptive.run() == []
+
+
+def test_retire_on_stall_keeps_the_spares_until_every_request_failed_with_them(oct8):
+    live = live_agents(oct8.n_agents, DEAD)
+    adaptive = Replanner(oct8, seed=0, time_limit=1e-3, spare_policy='retire_on_stall')
+    for i in live:
+        adaptive.request(request(oct8, i))
+    done = [r for r, _, _ in adaptive.run()]
+    # Every agent's request with the spares, then every one again without them.
+    assert [r['mode'] for r in done] == ['keep'] * 7 + ['retire'] * 7
+    assert all(r['status'] == 'failed' for r in done)
+    assert all('retired' not in r for r in done[:7]) and all(r['retired'] for r in done[7:])
+    assert sorted(r['requester'] for r in done[7:]) == live
+    assert adaptive.exhausted(DEAD)
+    # A stall is asked by those who counted it, not necessarily all: they are its answer.
+    adaptive.request(ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration,
+                                   stalled=True))
+    (stall,), = [[r for r, _, _ in adaptive.run()]]
+    assert stall['mode'] == 'retire' and stall['status'] == 'failed'
+    assert adaptive.exhausted(DEAD, stalled=True)
 
 
 def test_only_the_failure_for_the_swarms_own_set_ends_the_run(oct8):

@@ -1,0 +1,104 @@
+"""A swarm that stalls on its plan (issue 7): the agent counts it, and asks once per set."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_agent.core import AgentCore, STALL_TURNS
+from swarm_agent.faults import StallWatch
+from swarm_msgs_py.scenario import load_scenario
+from swarm_msgs_py.types import AgentEstimate, Waypoints
+from swarm_planner.degraded import Replanner
+from swarm_planner.planner_node import load_plan_file
+from swarm_sim.inprocess import run_inprocess
+
+DATA = Path(__file__).resolve().parent.parent / 'data'
+
+
+@pytest.fixture(scope='module')
+def oct8():
+    scenario = load_scenario(DATA / 'oct8free.yaml')
+    return scenario, load_plan_file(DATA / 'oct8free_plan.json', 8)
+
+
+def peers_at(agents: np.ndarray, me: int) -> dict[int, AgentEstimate]:
+    return {j: AgentEstimate(j, x, 1e-6 * np.eye(2), 0) for j, x in enumerate(agents)
+            if j != me}
+
+
+def test_a_swarm_that_does_not_get_closer_is_counted_stalled_once(oct8):
+    scenario, plan = oct8
+    core = AgentCore(0, scenario)
+    core.set_plan(plan)
+    still = core.belief.agents.copy()   # nobody moves: the estimates stay at the start
+    for _ in range(STALL_TURNS):
+        core.turn(peers_at(still, 0))
+        assert not core.stalled
+    core.turn(peers_at(still, 0))
+    assert core.stalled and core.idle_turns == STALL_TURNS
+    watch = StallWatch(0)
+    first = watch.request(core, None)
+    assert first is not None and first.stalled and first.dead == () and first.requester == 0
+    np.testing.assert_array_equal(first.configuration.agents, core.belief.agents)
+    assert watch.request(core, None) is None          # once for this set
+    core.set_plan(plan)                               # a new plan: counted afresh
+    assert not core.stalled
+
+
+def test_a_swarm_that_gets_closer_is_not_stalled(oct8):
+    scenario, plan = oct8
+    core = AgentCore(0, scenario)
+    core.set_plan(plan)
+    start = core.belief.agents.copy()
+    target = core.waypoints[core.target].agents
+    # The peers walk straight to their places, 2 mm a turn each: 14 mm of the summed
+    # distance a turn, a step epsilon (10 mm) every turn or two.
+    direction = target - start
+    unit = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    for k in range(2 * STALL_TURNS):
+        walked = np.minimum(0.002 * k, np.linalg.norm(direction, axis=1))[:, None]
+        if np.all(walked[1:, 0] >= np.linalg.norm(direction, axis=1)[1:]):
+            break
+        core.turn(peers_at(start + unit * walked, 0))
+        assert core.idle_turns < 3
+    assert not core.stalled
+
+
+def plan_into_the_wall(plan: Waypoints) -> Waypoints:
+    """The oct8free plan with its goal way-point moved 0.9 m in y: past the wall at y = 2 m.
+
+    The swarm heads there, the wall stops it, and it makes no progress: a stall.
+    """
+    m = plan.as_matrix().copy()
+    m[1, 1:16:2] += 0.9      # the agents' y
+    m[1, 17::3] += 0.9       # the load nodes' y
+    return Waypoints.from_matrix(m)
+
+
+def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8):
+    scenario, plan = oct8
+    replanner = Replanner(scenario, 3, time_limit=60.0, spare_policy='retire_on_stall')
+    run = run_inprocess(scenario, plan_into_the_wall(plan), seed=3, replanner=replanner,
+                        stall_turns=30)
+    stalls = [e for e in run.events if e['event'] == 'stalled']
+    replans = [e for e in run.events if e['event'] == 'replan']
+    assert stalls and all(e['dead'] == [] for e in stalls)
+    # One attempt, from where the swarm stalled, for the six carriers of that start.
+    (replan,) = replans
+    assert replan['stalled'] and replan['status'] == 'published'
+    assert replan['step'] == stalls[0]['step'] + 1 and len(replan['retired']) == 2
+    assert sorted(map(int, run.summary['retired'])) == replan['retired']
+    assert run.summary['reached'], run.summary
+    # Under 'keep' the same stall gets its answer, a failure, and the swarm stays stalled.
+    kept = run_inprocess(scenario, plan_into_the_wall(plan), seed=3,
+                         max_steps=replan['step'] + 20,
+                         replanner=Replanner(scenario, 3, time_limit=60.0), stall_turns=30)
+    failed = [e for e in kept.events if e['event'] == 'replan']
+    asked = {e['agent'] for e in kept.events if e['event'] == 'stalled'}
+    assert sorted(e['requester'] for e in failed) == sorted(asked)
+    assert all(e['stalled'] and e['status'] == 'failed' and "'keep'" in e['error']
+               for e in failed)
+    assert not kept.summary['reached'] and 'retired' not in kept.summary
