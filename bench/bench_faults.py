@@ -9,8 +9,8 @@
     .venv/bin/python bench/bench_faults.py repeat --scenario short6 --plan PLAN.json \
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
-        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] [--spare-policy keep|retire|retire_on_stall] \
-        [--replan-cache DIR] [--json OUT]
+        --seeds 0-9 [--kill 2@40 ...] [--max-steps N] \
+        [--spare-policy keep|retire|retire_on_stall] [--replan-cache DIR] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
