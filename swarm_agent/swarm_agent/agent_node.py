@@ -39,10 +39,11 @@ Faults (issue 7)
   leaves this agent out, alive (the planner's ``spare_policy`` ``retire``), retires it: it
   lets go of its rod and stands still for good (the sim takes it out of the mechanism and its
   beacon goes dark, so the others carry on without it as without a dead agent).
-- A swarm that makes no progress on its plan for :data:`swarm_agent.core.STALL_TURNS` turns
-  (by the shared estimates) has stalled: the agent asks once per set of dead agents for a
-  plan from where it stands (a stall request, :class:`swarm_agent.faults.StallWatch`) and
-  goes on meanwhile; the answer under ``spare_policy`` ``retire_on_stall`` retires the spares.
+- A swarm that makes no progress on its plan for ``stall_turns`` turns (default
+  :data:`swarm_agent.core.STALL_TURNS`; by the shared estimates) has stalled: the agent asks
+  once per set of dead agents for a plan from where it stands (a stall request,
+  :class:`swarm_agent.faults.StallWatch`; the sim holds its clock until the answer); the
+  answer under the planner's ``spare_policy`` ``retire_on_stall`` retires the spares.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that
