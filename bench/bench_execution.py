@@ -56,7 +56,12 @@ def main() -> None:
             runs.append({'estimator': estimator, 'seed': seed, **{
                 k: run.summary[k] for k in ('reached', 'steps', 'switches', 'blocked_steps')},
                 'mean_estimation_error_mm': float(error.mean()),
-                'max_estimation_error_mm': float(error.max()), 'wall_s': run.wall_s})
+                'max_estimation_error_mm': float(error.max()),
+                # A stall's re-plan (the default spare policy retires the spares then).
+                'replans': [{k: e.get(k) for k in ('requester', 'stalled', 'status', 'retired')}
+                            for e in run.events if e['event'] == 'replan'],
+                'retired': sorted(map(int, run.summary.get('retired', {}))),
+                'wall_s': run.wall_s})
             tqdm.write(json.dumps(runs[-1]))
     summary = {}
     for estimator in estimators:

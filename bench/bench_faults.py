@@ -317,9 +317,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
     runs = []
     for seed in seeds_from(args.seeds):
-        # Without kills a re-plan can only come of a stall, which only 'retire_on_stall' plans.
-        replanner = (Replanner(scenario, seed, spare_policy=args.spare_policy)
-                     if kills or args.spare_policy == 'retire_on_stall' else None)
+        replanner = Replanner(scenario, seed, spare_policy=args.spare_policy)
         run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
                             replanner=replanner)
         s = run.summary

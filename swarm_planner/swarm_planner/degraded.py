@@ -241,13 +241,16 @@ REPLAN_TIME_LIMIT = 120.0
 #:   The swarm has no spare left then: a further carrier's death leaves five (the load
 #:   falls).
 #: - ``'retire_on_stall'``: keep the spares while keeping them works; retire them when it
-#:   does not: at the set's attempts after a failed one, and when the swarm stalls on its
-#:   plan (an agent's stall request, :attr:`ReplanRequest.stalled`,
-#:   :data:`swarm_agent.core.STALL_TURNS`), the re-plan from where it stalled is for the
-#:   six carriers. A second death finds a spare while the plan with the spares goes well.
+#:   does not: once every agent's request has failed with them (each is then planned again
+#:   without), and when the swarm stalls on its plan (an agent's stall request,
+#:   :attr:`ReplanRequest.stalled`, :data:`swarm_agent.core.STALL_TURNS`): the re-plan from
+#:   where it stalled is for the six carriers. A second death finds a spare while the plan
+#:   with the spares goes well.
 SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
-#: The default of :class:`Replanner`, the planner node and ``run_scenario``.
-SPARE_POLICY = 'keep'
+#: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
+#: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 (docs/RESULTS.md, faults, "Session 10"): the
+#: load reached the goal 9 / 8 of 10 times with it, 5 / 8 with 'keep', 10 / 0 with 'retire'.
+SPARE_POLICY = 'retire_on_stall'
 
 
 def spares(state: CState, live: Sequence[int]) -> tuple[int, ...]:

@@ -22,7 +22,7 @@ asked and every attempt failed (:meth:`~swarm_planner.degraded.Replanner.exhaust
 can move again and the run ends there (``reason='no_plan'``), as the sim node's does. With no
 kills the run is bit for bit the one without them.
 
-Stalls: with a ``replanner``, an agent that counts the swarm stalled on its plan sends its
+Stalls: an agent that counts the swarm stalled on its plan sends its
 stall request (:class:`swarm_agent.faults.StallWatch`) after its turn, as the agent node
 does; it is planned before the next step (the sim node holds its clock for it), and a plan
 that retires the spares retires them as above. A stall request that fails leaves the swarm
@@ -80,8 +80,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         Time-steps from a death's re-plan requests to the plan's arrival (the agents hold
         still meanwhile).
     replanner : Replanner, optional
-        The planner's side of a re-plan (default ``Replanner(scenario, seed)`` with
-        ``kills``; without kills and without a replanner nobody asks for a stall's plan).
+        The planner's side of a re-plan, after deaths or a stall (default
+        ``Replanner(scenario, seed)``, as the planner node's).
     stall_turns : int
         The agents' :attr:`~swarm_agent.core.AgentCore.stall_turns`.
     """
@@ -92,7 +92,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     agents = [AgentCore(i, scenario, seed, estimator, stall_turns) for i in range(n)]
     for core in agents:
         core.set_plan(plan)
-    if kills and replanner is None:
+    if replanner is None:
         replanner = Replanner(scenario, seed)
     dead: list[set[int]] = [set() for _ in range(n)]
     takeovers: list[Takeover | None] = [None] * n
@@ -126,15 +126,14 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                                        'error': str(err)})
             core.update(bearings, {j: e for j, e in shared.items()
                                    if j != i and j not in dead[i]})
-        if replanner is not None:
-            for record, live, waypoints in replanner.run():
-                out.events.append({'event': 'replan', 'step': world.k, **record})
-                if waypoints is not None:
-                    arriving.append((world.k + replan_delay, live, waypoints))
-            if any(replanner.exhausted(d) and world.give_up(d) for d in world.replan_sets()):
-                # Every request failed: nobody moves again (the sim node's no_plan).
-                out.events.append({'event': 'no_plan', 'step': world.k, 'dead': world.no_plan})
-                break
+        for record, live, waypoints in replanner.run():
+            out.events.append({'event': 'replan', 'step': world.k, **record})
+            if waypoints is not None:
+                arriving.append((world.k + replan_delay, live, waypoints))
+        if any(replanner.exhausted(d) and world.give_up(d) for d in world.replan_sets()):
+            # Every request failed: nobody moves again (the sim node's no_plan).
+            out.events.append({'event': 'no_plan', 'step': world.k, 'dead': world.no_plan})
+            break
         for when, live, waypoints in arriving:
             if when <= world.k:
                 # A plan without some live agents retires them (the sim node's _on_replan):
@@ -167,7 +166,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             else:
                 delta, release = agents[i].turn(peers), agents[i].last_release
             out.turn_s.append(time.perf_counter() - tic)
-            if replanner is not None and not stranded[i]:
+            if not stranded[i]:
                 stall = watches[i].request(agents[i], takeovers[i])
                 if stall is not None:
                     out.events.append({'event': 'stalled', 'agent': i, 'step': world.k,

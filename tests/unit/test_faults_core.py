@@ -659,9 +659,13 @@ def test_a_retiring_replan_is_for_the_six_carriers_of_its_start(oct8):
                                fit_pose(oct8.platform, request.configuration))
     spare = spares(start, live)
     assert len(spare) == 1 and not start.carrying[live.index(spare[0])]
-    keep = Replanner(oct8, seed=0, time_limit=30.0)
+    keep = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='keep')
     keep.request(request)
-    assert keep.spare_policy == 'keep' and keep.run()[0][1] == live
+    assert keep.run()[0][1] == live
+    # The default keeps the spares while a plan with them is found.
+    default = Replanner(oct8, seed=0, time_limit=30.0)
+    default.request(request)
+    assert default.spare_policy == 'retire_on_stall' and default.run()[0][1] == live
     retire = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='retire')
     retire.request(request)
     [(record, six, waypoints)] = retire.run()

@@ -36,7 +36,7 @@ def request(scenario, requester: int, degrees: float = 2.0) -> ReplanRequest:
 
 def test_a_set_is_given_up_only_once_every_agent_left_has_failed(oct8):
     # A budget of 1 ms: every search runs out before its first arc.
-    replanner = Replanner(oct8, seed=0, time_limit=1e-3)
+    replanner = Replanner(oct8, seed=0, time_limit=1e-3, spare_policy='keep')
     assert not replanner.exhausted(DEAD)                  # nothing asked yet
     live = live_agents(oct8.n_agents, DEAD)
     replanner.request(request(oct8, live[0]))
@@ -86,7 +86,7 @@ def test_the_failure_message_round_trips_and_rejects_what_is_malformed():
 def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     """Only 'retire_on_stall' plans a stall; under 'keep' it fails at once, as its own set."""
     live = live_agents(oct8.n_agents, DEAD)
-    keep = Replanner(oct8, seed=0, time_limit=30.0)
+    keep = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='keep')
     stall = ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration, stalled=True)
     keep.request(stall)
     (record, _, plan), = keep.run()
@@ -148,8 +148,11 @@ def test_in_process_a_swarm_that_gets_no_plan_ends_the_run_at_once(oct8):
     assert run.summary['reached'] is False and run.summary['reason'] == 'no_plan'
     assert run.summary['no_plan'] == [2]
     replans = [e for e in run.events if e['event'] == 'replan']
-    assert sorted(e['requester'] for e in replans) == live_agents(8, (2,))
-    assert all(e['status'] == 'failed' for e in replans)
+    # Every agent left, with the spare (the default policy) and then without it.
+    for mode in ('keep', 'retire'):
+        assert sorted(e['requester'] for e in replans if e['mode'] == mode) == \
+            live_agents(8, (2,))
+    assert len(replans) == 14 and all(e['status'] == 'failed' for e in replans)
     # The death is noticed at the next step, every request is tried there, and it ends:
     # not at the step limit, as when the swarm held still for want of a plan.
     ended = [e for e in run.events if e['event'] == 'no_plan']

@@ -95,7 +95,8 @@ def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8
     # Under 'keep' the same stall gets its answer, a failure, and the swarm stays stalled.
     kept = run_inprocess(scenario, plan_into_the_wall(plan), seed=3,
                          max_steps=replan['step'] + 20,
-                         replanner=Replanner(scenario, 3, time_limit=60.0), stall_turns=30)
+                         replanner=Replanner(scenario, 3, time_limit=60.0, spare_policy='keep'),
+                         stall_turns=30)
     failed = [e for e in kept.events if e['event'] == 'replan']
     asked = {e['agent'] for e in kept.events if e['event'] == 'stalled'}
     assert sorted(e['requester'] for e in failed) == sorted(asked)
