@@ -261,6 +261,19 @@ def spares(state: CState, live: Sequence[int]) -> tuple[int, ...]:
     return tuple(int(live[r]) for r in np.flatnonzero(~np.asarray(state.carrying, bool)))
 
 
+def _slackest(state: CState, live: Sequence[int], free: Sequence[int]) -> int:
+    """Return the agent of ``free`` whose rod the belief ``state`` holds longest beyond L.
+
+    A stall retires one spare at a time, this one: the belief's carrying set is a guess on
+    the estimates, and a spare that carries in the truth lets the load down when it lets
+    go. fig4 without a fault, seed 4: the two spares of the stalled belief held their rods
+    0.7 and 9.3 mm beyond L; in the truth the second carried and the first's neighbour did
+    not, and with both let go the load fell (docs/RESULTS.md, faults, "Session 10").
+    """
+    lengths = state.rod_lengths
+    return max(free, key=lambda j: (lengths[list(live).index(j)], -j))
+
+
 def retired_agents(live_now: Iterable[int], planned: Iterable[int]) -> tuple[int, ...]:
     """Return the agents that a re-plan for ``planned`` retires, of those alive ``live_now``.
 
@@ -559,6 +572,8 @@ class Replanner:
             retired = spares(start, live) if mode == 'retire' else ()
             if request.stalled and not retired:
                 raise RuntimeError('the swarm stalled with no spare to retire')
+            if request.stalled:
+                retired = (_slackest(start, live, retired),)
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
                 # the same pose (the settle re-solves it).

@@ -151,14 +151,14 @@ def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_
     assert 'did not reach the goal (no_plan)' in result.stdout
 
 
-def test_a_stalled_swarm_asks_and_its_spares_are_retired(oct8, oct8_plan, domain_id, tmp_path):
-    """The stall's wiring live: the request, the sim's hold, the plan for the six, retirement.
+def test_a_stalled_swarm_asks_and_a_spare_is_retired(oct8, oct8_plan, domain_id, tmp_path):
+    """The stall's wiring live: the request, the sim's hold, the plan without a spare.
 
     The plan's goal is past the wall (``test_stall.plan_into_the_wall``): the swarm stalls
-    there and asks; the plan from where it stands is for the six carriers of the requester's
-    belief. Whether the six then reach depends on which agent's request the planner took
-    first (in-process, all of them are queued at once and the least tilted is planned);
-    what is asserted is the protocol, and that every request was answered.
+    there and asks; the plan from where it stands leaves out the spare that the requester's
+    belief holds slackest. Whether the seven then reach depends on which agent's request
+    the planner took first (in-process, all of them are queued at once and the least tilted
+    is planned); what is asserted is the protocol, and that every request was answered.
     """
     plan = load_plan_file(oct8_plan, 8).as_matrix()
     plan[1, 1:16:2] += 0.9
@@ -172,15 +172,16 @@ def test_a_stalled_swarm_asks_and_its_spares_are_retired(oct8, oct8_plan, domain
     report = read_report(out, result)
     first, *later = report['replan_details']
     assert first['stalled'] and first['status'] == 'published' and first['dead'] == []
-    retired = first['retired']
-    assert len(retired) == 2 and sorted(map(int, report['retired'])) == retired
-    # The six that carry on stalled again, if at all, with no spare left: answered, failed.
-    assert all(r['stalled'] and r['status'] == 'failed' and r['dead'] == retired
-               and 'no spare' in r['error'] for r in later)
+    assert len(first['retired']) == 1            # one spare a stall
+    # Further stalls of the seven (or the six) are answered too: a plan or a failure.
+    assert all(r['stalled'] and r['status'] in ('published', 'failed') for r in later)
+    retired = sorted(j for r in [first, *later] if r['status'] == 'published'
+                     for j in r['retired'])
+    assert sorted(map(int, report['retired'])) == retired
     for i, agent in report['agent_results'].items():
         events = [e['event'] for e in agent['events']]
         assert events[0] == 'stall_requested', (i, events)
-        if int(i) not in retired:   # it saw the spares vanish and took the six's plan
+        if int(i) not in retired:   # it saw the spare vanish and took the seven's plan
             assert 'replan_received' in events, (i, events)
     assert report['replan_hold']['holds'] >= 1 and report['replan_hold']['gave_up'] == 0
     assert report['reason'] in ('goal', 'step_limit')

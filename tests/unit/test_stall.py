@@ -86,10 +86,11 @@ def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8
     stalls = [e for e in run.events if e['event'] == 'stalled']
     replans = [e for e in run.events if e['event'] == 'replan']
     assert stalls and all(e['dead'] == [] for e in stalls)
-    # One attempt, from where the swarm stalled, for the six carriers of that start.
+    # One attempt, from where the swarm stalled, without the spare that the belief holds
+    # slackest (one spare a stall); the seven then reach.
     (replan,) = replans
     assert replan['stalled'] and replan['status'] == 'published'
-    assert replan['step'] == stalls[0]['step'] + 1 and len(replan['retired']) == 2
+    assert replan['step'] == stalls[0]['step'] + 1 and len(replan['retired']) == 1
     assert sorted(map(int, run.summary['retired'])) == replan['retired']
     assert run.summary['reached'], run.summary
     # Under 'keep' the same stall gets its answer, a failure, and the swarm stays stalled.
