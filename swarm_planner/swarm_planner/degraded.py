@@ -240,12 +240,11 @@ REPLAN_TIME_LIMIT = 120.0
 #:   Six agents, six carrying rods: every belief agrees with the truth on which rods carry.
 #:   The swarm has no spare left then: a further carrier's death leaves five (the load
 #:   falls).
-#: - ``'retire_on_stall'``: keep the spares while keeping them works; retire them when it
-#:   does not: once every agent's request has failed with them (each is then planned again
-#:   without), and when the swarm stalls on its plan (an agent's stall request,
-#:   :attr:`ReplanRequest.stalled`, :data:`swarm_agent.core.STALL_TURNS`): the re-plan from
-#:   where it stalled is for the six carriers. A second death finds a spare while the plan
-#:   with the spares goes well.
+#: - ``'retire_on_stall'``: keep the spares while the plan with them goes on; when the swarm
+#:   stalls on it (an agent's stall request, :attr:`ReplanRequest.stalled`,
+#:   :data:`swarm_agent.core.STALL_TURNS`), re-plan from where it stalled without one spare
+#:   (:func:`_slackest`), and so on at each stall while spares are left. A second death
+#:   finds a spare while the plan with the spares goes well.
 SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
 #: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 (docs/RESULTS.md, faults, "Session 10"): the
@@ -431,9 +430,9 @@ class Replanner:
     spare_policy : {'keep', 'retire', 'retire_on_stall'}
         :data:`SPARE_POLICIES`: with more than six agents left, plan for all of them, or
         retire the spares of the request's settled start and plan for its six carriers (the
-        same load pose: the spares' rods are free), or keep them until that fails. A retiring
-        plan solves the request's set and the set with the spares too (the agents ask again
-        once the spares are gone).
+        same load pose: the spares' rods are free), or keep them until the swarm stalls and
+        then retire one. A retiring plan solves the request's set and the set with the
+        spares too (the agents ask again once the spares are gone).
 
     Requests are keyed by :attr:`ReplanRequest.key`: a stall request for a set of dead
     agents is planned apart from the death's. Only ``'retire_on_stall'`` plans stall
@@ -459,7 +458,7 @@ class Replanner:
         #: One entry per attempt: dead, requester, status, planning_s, ...
         self.attempts: list[dict] = []
         self._untried: dict[RequestKey, list[ReplanRequest]] = {}
-        self._received: dict[RequestKey, dict[int, ReplanRequest]] = {}
+        self._asked: dict[RequestKey, set[int]] = {}       # who asked, by key
         self._solved: set[RequestKey] = set()
         self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
         # The node takes requests in its callbacks and plans them in a worker thread.
@@ -470,40 +469,23 @@ class Replanner:
         with self._lock:
             if request.key in self._solved:
                 return
-            self._received.setdefault(request.key, {})[request.requester] = request
+            self._asked.setdefault(request.key, set()).add(request.requester)
             queue = self._untried.setdefault(request.key, [])
-            mode = self._mode(request.key)
             if all(r.requester != request.requester for r in queue) and not any(
                     _key(a) == request.key and a['requester'] == request.requester
-                    and a['mode'] == mode for a in self.attempts):
+                    for a in self.attempts):
                 queue.append(request)
 
-    def _modes(self, key: RequestKey) -> tuple[str, ...]:
-        """Return how the attempts of a key treat the spares, mode after mode.
+    def _mode(self, key: RequestKey) -> str:
+        """Return how the attempts of a key treat the spares.
 
-        Each mode's attempts go through every requester before the next mode's begin:
-        ``'keep'``, ``'retire'``, or ``'refused'`` (a stall under a policy that does not
-        plan stalls: the attempt fails at once, so that the request has its answer).
+        ``'keep'`` or ``'retire'`` (the policy's, for a death; ``'retire_on_stall'`` keeps
+        them then), for a stall ``'retire'`` under ``'retire_on_stall'`` and ``'refused'``
+        under the others (the attempt fails at once, so that the request has its answer).
         """
         if key[1]:
-            return ('retire',) if self.spare_policy == 'retire_on_stall' else ('refused',)
-        if self.spare_policy == 'retire_on_stall':
-            return ('keep', 'retire')
-        return (self.spare_policy,)
-
-    def _tried(self, key: RequestKey, mode: str) -> set[int]:
-        """Return the requesters whose attempt of ``key`` in ``mode`` failed."""
-        return {a['requester'] for a in self.attempts
-                if _key(a) == key and a['mode'] == mode and a['status'] == 'failed'}
-
-    def _mode(self, key: RequestKey) -> str:
-        """Return the mode of the key's next attempt: the first not yet tried by all."""
-        modes = self._modes(key)
-        everybody = set(live_agents(self.scenario.n_agents, key[0]))
-        for mode in modes[:-1]:
-            if not self._tried(key, mode) >= everybody:
-                return mode
-        return modes[-1]
+            return 'retire' if self.spare_policy == 'retire_on_stall' else 'refused'
+        return 'retire' if self.spare_policy == 'retire' else 'keep'
 
     def records(self) -> list[dict]:
         """Return a copy of every attempt's record (one may still be planning)."""
@@ -588,9 +570,6 @@ class Replanner:
             with self._lock:
                 record.update(status='failed', planning_s=time.monotonic() - tic,
                               cpu_s=time.process_time() - cpu, error=str(err))
-                if self.retry and self._mode(request.key) != mode:
-                    # Every requester has failed in this mode: each is tried in the next.
-                    self._untried[request.key] = list(self._received[request.key].values())
             return dict(record), live, None
         with self._lock:
             for key in {request.key, (out, False)}:
@@ -611,11 +590,11 @@ class Replanner:
 
         True once an attempt for the set has failed and none succeeded, none is running and
         none is queued, and no further request can come: every agent left has had its attempt
-        in the last mode (:meth:`_modes`; without ``retry``, the first attempt was final). An
-        agent that never asks (its belief could not settle) keeps the set open; the sim's
-        hold limit covers that. ``stalled``: the set's stall requests instead (their failure
-        leaves the swarm on its plan, a death's ends the run); the agents that asked are
-        all that is waited for, since not every agent need count the stall.
+        (or, without ``retry``, the first attempt was final). An agent that never asks (its
+        belief could not settle) keeps the set open; the sim's hold limit covers that.
+        ``stalled``: the set's stall requests instead (their failure leaves the swarm on its
+        plan, a death's ends the run); the agents that asked are all that is waited for,
+        since not every agent need count the stall.
         """
         key = (tuple(sorted(int(i) for i in dead)), bool(stalled))
         with self._lock:
@@ -625,10 +604,9 @@ class Replanner:
                 return False
             if not self.retry:
                 return True
-            last = self._modes(key)[-1]
-            asked = (set(self._received.get(key, {})) if key[1]
+            asked = (self._asked.get(key, set()) if key[1]
                      else set(live_agents(self.scenario.n_agents, key[0])))
-            return self._tried(key, last) >= asked
+            return {a['requester'] for a in mine} >= asked
 
     def run(self) -> list[tuple[dict, tuple[int, ...], Waypoints | None]]:
         """Plan the queued requests until each set has a plan or no request is left."""

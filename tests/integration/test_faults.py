@@ -138,14 +138,11 @@ def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_
     report = read_report(out, result)
     assert report['reached'] is False and report['reason'] == 'no_plan'
     assert report['no_plan'] == [2] and list(report['agents_lost']) == ['2']
-    # Every agent left asked and every attempt failed, with the spare (the default policy)
-    # and then without it; the planner said so and the sim ended the run between two steps,
-    # not at the step limit nor after its longest hold.
+    # Every agent left asked and every attempt failed; the planner said so and the sim ended
+    # the run between two steps, not at the step limit nor after its longest hold.
     replans = report['replan_details']
-    for mode in ('keep', 'retire'):
-        assert sorted(r['requester'] for r in replans if r['mode'] == mode) == \
-            [0, 1, 3, 4, 5, 6, 7]
-    assert len(replans) == 14 and all(r['status'] == 'failed' for r in replans)
+    assert sorted(r['requester'] for r in replans) == [0, 1, 3, 4, 5, 6, 7]
+    assert all(r['status'] == 'failed' for r in replans)
     assert report['steps'] <= report['agents_lost']['2']['step'] + 2
     assert report['replan_hold']['gave_up'] == 0
     assert 'did not reach the goal (no_plan)' in result.stdout

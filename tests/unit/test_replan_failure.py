@@ -106,18 +106,14 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     assert adaptive.run() == []
 
 
-def test_retire_on_stall_keeps_the_spares_until_every_request_failed_with_them(oct8):
+def test_retire_on_stall_keeps_the_spares_after_a_death(oct8):
     live = live_agents(oct8.n_agents, DEAD)
     adaptive = Replanner(oct8, seed=0, time_limit=1e-3, spare_policy='retire_on_stall')
     for i in live:
         adaptive.request(request(oct8, i))
     done = [r for r, _, _ in adaptive.run()]
-    # Every agent's request with the spares, then every one again without them.
-    assert [r['mode'] for r in done] == ['keep'] * 7 + ['retire'] * 7
-    assert all(r['status'] == 'failed' for r in done)
-    assert all('retired' not in r for r in done[:7]) and all(r['retired'] for r in done[7:])
-    assert sorted(r['requester'] for r in done[7:]) == live
-    assert adaptive.exhausted(DEAD)
+    assert [r['mode'] for r in done] == ['keep'] * 7 and all('retired' not in r for r in done)
+    assert all(r['status'] == 'failed' for r in done) and adaptive.exhausted(DEAD)
     # A stall is asked by those who counted it, not necessarily all: they are its answer.
     adaptive.request(ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration,
                                    stalled=True))
@@ -148,11 +144,8 @@ def test_in_process_a_swarm_that_gets_no_plan_ends_the_run_at_once(oct8):
     assert run.summary['reached'] is False and run.summary['reason'] == 'no_plan'
     assert run.summary['no_plan'] == [2]
     replans = [e for e in run.events if e['event'] == 'replan']
-    # Every agent left, with the spare (the default policy) and then without it.
-    for mode in ('keep', 'retire'):
-        assert sorted(e['requester'] for e in replans if e['mode'] == mode) == \
-            live_agents(8, (2,))
-    assert len(replans) == 14 and all(e['status'] == 'failed' for e in replans)
+    assert sorted(e['requester'] for e in replans) == live_agents(8, (2,))
+    assert all(e['status'] == 'failed' for e in replans)
     # The death is noticed at the next step, every request is tried there, and it ends:
     # not at the step limit, as when the swarm held still for want of a plan.
     ended = [e for e in run.events if e['event'] == 'no_plan']
