@@ -247,8 +247,9 @@ REPLAN_TIME_LIMIT = 120.0
 #:   finds a spare while the plan with the spares goes well.
 SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
-#: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 (docs/RESULTS.md, faults, "Session 10"): the
-#: load reached the goal 9 / 8 of 10 times with it, 5 / 8 with 'keep', 10 / 0 with 'retire'.
+#: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 / no fault (docs/RESULTS.md, faults, "Session
+#: 10"): the load reached the goal 6 / 8 / 9 of 10 times with it, 5 / 8 / 9 with 'keep',
+#: 10 / 0 / - with 'retire'; no load fell with it or with 'keep'.
 SPARE_POLICY = 'retire_on_stall'
 
 
