@@ -43,7 +43,7 @@ Faults (issue 7)
   :data:`swarm_agent.core.STALL_TURNS`; by the shared estimates) has stalled: the agent asks
   once per set of dead agents for a plan from where it stands (a stall request,
   :class:`swarm_agent.faults.StallWatch`; the sim holds its clock until the answer); the
-  answer under the planner's ``spare_policy`` ``retire_on_stall`` retires the spares.
+  answer under the planner's ``spare_policy`` ``retire_on_stall`` retires a spare.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that

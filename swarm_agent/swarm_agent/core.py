@@ -84,7 +84,9 @@ AGENT_CLEARANCE = 1.0
 #: there falling by at least one step epsilon), short of the goal, an agent counts the swarm
 #: stalled (:attr:`AgentCore.stalled`): the execution's form of the local planner's
 #: ``'stalled'`` arcs. The planner's ``spare_policy='retire_on_stall'`` re-plans it without
-#: the spares.
+#: one spare. fig4 in-process: without a fault only seed 4 of ten stalled (the nine that
+#: reached never went that long without progress); after a death the seven of six seeds
+#: did (docs/RESULTS.md, faults, "Session 10").
 STALL_TURNS = 300
 
 

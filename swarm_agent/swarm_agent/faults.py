@@ -19,7 +19,7 @@ Pure Python and numpy, no rclpy.
 - :class:`StallWatch`: when the agent counts the swarm stalled on its plan
   (:attr:`~swarm_agent.core.AgentCore.stalled`), it asks the planner once, for its set of
   dead agents, for a plan from where the swarm stands (:attr:`~swarm_planner.degraded.
-  ReplanRequest.stalled`). A plan that retires the spares reaches it as a retirement does.
+  ReplanRequest.stalled`). A plan that retires a spare reaches it as a retirement does.
 """
 
 from __future__ import annotations

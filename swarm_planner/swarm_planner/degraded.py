@@ -641,7 +641,7 @@ class ReplanRequest:
         The requester's belief of the whole swarm (N agents, Eq. 5).
     stalled : bool
         The swarm made no progress on its plan (:data:`swarm_agent.core.STALL_TURNS`): a plan
-        from where it stands, retiring the spares (``spare_policy='retire_on_stall'``).
+        from where it stands, without one spare (``spare_policy='retire_on_stall'``).
     """
 
     requester: int
