@@ -124,7 +124,11 @@ def test_with_six_agents_a_death_drops_the_load_and_ends_the_run(
     report = read_report(out, result)
     assert report['reached'] is False and report['reason'] == 'load_fell'
     assert '5 agents left' in report['load_fell']
-    assert list(report['agents_lost']) == ['4'] and 10 <= report['steps'] <= 11
+    # It fell at the death: the step the kill landed in (run_scenario kills on the clock it
+    # sees, which may be a few steps past 10 on a loaded machine) or the next.
+    killed = report['faults']['killed']['4']['clock_step']
+    assert list(report['agents_lost']) == ['4'] and 10 <= killed <= report['steps'] <= killed + 1
+    assert report['agents_lost']['4']['step'] == report['steps']
     assert 'did not reach the goal' in result.stdout
 
 
