@@ -459,7 +459,6 @@ class Replanner:
         #: One entry per attempt: dead, requester, status, planning_s, ...
         self.attempts: list[dict] = []
         self._untried: dict[RequestKey, list[ReplanRequest]] = {}
-        self._asked: dict[RequestKey, set[int]] = {}       # who asked, by key
         self._solved: set[RequestKey] = set()
         self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
         # The node takes requests in its callbacks and plans them in a worker thread.
@@ -470,7 +469,6 @@ class Replanner:
         with self._lock:
             if request.key in self._solved:
                 return
-            self._asked.setdefault(request.key, set()).add(request.requester)
             queue = self._untried.setdefault(request.key, [])
             if all(r.requester != request.requester for r in queue) and not any(
                     _key(a) == request.key and a['requester'] == request.requester
@@ -594,8 +592,10 @@ class Replanner:
         (or, without ``retry``, the first attempt was final). An agent that never asks (its
         belief could not settle) keeps the set open; the sim's hold limit covers that.
         ``stalled``: the set's stall requests instead (their failure leaves the swarm on its
-        plan, a death's ends the run); the agents that asked are all that is waited for,
-        since not every agent need count the stall.
+        plan, a death's ends the run). Every agent left counts the stall on the same shared
+        estimates, so every one is waited for here too: live, the requests come one by one,
+        and the first one's failure is not the answer (fig4 live, seed 0: the stall given up
+        at the first of seven beliefs).
         """
         key = (tuple(sorted(int(i) for i in dead)), bool(stalled))
         with self._lock:
@@ -603,11 +603,8 @@ class Replanner:
             if not mine or self._untried.get(key) or any(a['status'] != 'failed'
                                                          for a in mine):
                 return False
-            if not self.retry:
-                return True
-            asked = (self._asked.get(key, set()) if key[1]
-                     else set(live_agents(self.scenario.n_agents, key[0])))
-            return {a['requester'] for a in mine} >= asked
+            tried = {a['requester'] for a in mine}
+            return not self.retry or tried >= set(live_agents(self.scenario.n_agents, key[0]))
 
     def run(self) -> list[tuple[dict, tuple[int, ...], Waypoints | None]]:
         """Plan the queued requests until each set has a plan or no request is left."""

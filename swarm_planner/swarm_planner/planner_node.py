@@ -141,7 +141,7 @@ class PlannerNode(Node):
                 if request is None:
                     self._worker = None
                     return
-            what = (f'{"the stall " if request.stalled else ""}without agents '
+            what = (f'{"for the stall " if request.stalled else ""}without agents '
                     f'{list(request.dead)}')
             self.get_logger().info(f'planning {what} from agent {request.requester}\'s belief')
             record, live, waypoints = self.replanner.attempt(request)

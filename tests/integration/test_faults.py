@@ -171,13 +171,16 @@ def test_a_stalled_swarm_asks_and_a_spare_is_retired(oct8, oct8_plan, domain_id,
                           str(walled), '--spare-policy', 'retire_on_stall', '--stall-turns',
                           '30', '--replan-time-limit', '60', timeout=300.0)
     report = read_report(out, result)
-    first, *later = report['replan_details']
-    assert first['stalled'] and first['status'] == 'published' and first['dead'] == []
-    assert len(first['retired']) == 1            # one spare a stall
+    replans = report['replan_details']
+    # Every attempt was a stall's; the eight's stall was planned from one belief after
+    # another until one gave a plan, and that plan left out one spare.
+    assert replans and all(r['stalled'] for r in replans)
+    eight = [r for r in replans if r['dead'] == []]
+    assert [r['status'] for r in eight] == ['failed'] * (len(eight) - 1) + ['published']
+    assert len(eight[-1]['retired']) == 1        # one spare a stall
     # Further stalls of the seven (or the six) are answered too: a plan or a failure.
-    assert all(r['stalled'] and r['status'] in ('published', 'failed') for r in later)
-    retired = sorted(j for r in [first, *later] if r['status'] == 'published'
-                     for j in r['retired'])
+    assert all(r['status'] in ('published', 'failed') for r in replans)
+    retired = sorted(j for r in replans if r['status'] == 'published' for j in r['retired'])
     assert sorted(map(int, report['retired'])) == retired
     for i, agent in report['agent_results'].items():
         events = [e['event'] for e in agent['events']]

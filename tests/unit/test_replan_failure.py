@@ -91,7 +91,8 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     keep.request(stall)
     (record, _, plan), = keep.run()
     assert plan is None and record['stalled'] and 'spare policy' in record['error']
-    assert keep.exhausted(DEAD, stalled=True) and not keep.exhausted(DEAD)
+    # Refused, but not given up while the other agents left may still ask.
+    assert not keep.exhausted(DEAD, stalled=True) and not keep.exhausted(DEAD)
     keep.request(request(oct8, live[0]))                 # the death's request: its own key
     assert [r['status'] for r, _, _ in keep.run()] == ['published']
 
@@ -114,12 +115,12 @@ def test_retire_on_stall_keeps_the_spares_after_a_death(oct8):
     done = [r for r, _, _ in adaptive.run()]
     assert [r['mode'] for r in done] == ['keep'] * 7 and all('retired' not in r for r in done)
     assert all(r['status'] == 'failed' for r in done) and adaptive.exhausted(DEAD)
-    # A stall is asked by those who counted it, not necessarily all: they are its answer.
-    adaptive.request(ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration,
-                                   stalled=True))
-    (stall,), = [[r for r, _, _ in adaptive.run()]]
-    assert stall['mode'] == 'retire' and stall['status'] == 'failed'
-    assert adaptive.exhausted(DEAD, stalled=True)
+    # A stall is given up, as a death, once every agent left has asked and failed.
+    for i in live:
+        adaptive.request(ReplanRequest(i, DEAD, request(oct8, i).configuration, stalled=True))
+        (stall,) = [r for r, _, _ in adaptive.run()]
+        assert stall['mode'] == 'retire' and stall['status'] == 'failed'
+        assert adaptive.exhausted(DEAD, stalled=True) == (i == live[-1])
 
 
 def test_only_the_failure_for_the_swarms_own_set_ends_the_run(oct8):
