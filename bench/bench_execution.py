@@ -57,7 +57,7 @@ def main() -> None:
                 k: run.summary[k] for k in ('reached', 'steps', 'switches', 'blocked_steps')},
                 'mean_estimation_error_mm': float(error.mean()),
                 'max_estimation_error_mm': float(error.max()),
-                # A stall's re-plan (the default spare policy retires the spares then).
+                # A stall's re-plan (the default spare policy retires a spare then).
                 'replans': [{k: e.get(k) for k in ('requester', 'stalled', 'status', 'retired')}
                             for e in run.events if e['event'] == 'replan'],
                 'retired': sorted(map(int, run.summary.get('retired', {}))),

@@ -20,10 +20,10 @@ every agent left has had its attempt and all failed, it says so, latched, on
 ``/planner/replan_failed`` (the set of dead agents), and the sim ends the run (``no_plan``).
 ``spare_policy`` (:data:`swarm_planner.degraded.SPARE_POLICIES`): with ``retire``, a re-plan
 with more than six agents left is for the six carriers of its start, and the agents it
-leaves out let go of their rods and park; with ``retire_on_stall`` the spares are kept until
-an attempt fails or the swarm stalls on its plan. An agent that counts the swarm stalled
-asks with a stall request; each gets its answer, a plan retiring the spares or, in one
-attempt, the failure (flagged ``stalled``: the swarm stays on its plan).
+leaves out let go of their rods and park; with ``retire_on_stall`` (the default) the spares
+are kept until the swarm stalls on its plan. An agent that counts the swarm stalled asks
+with a stall request; each gets its answer, a plan without one spare or, once every agent
+left has failed, the failure (flagged ``stalled``: the swarm stays on its plan).
 ``result_path``: on shutdown, a JSON file listing the re-plans.
 """
 

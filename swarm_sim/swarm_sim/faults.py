@@ -166,7 +166,7 @@ class ReplanHold:
     plan for its live agents is out, for at most ``limit`` seconds (wall clock; then it goes
     on, and the agents keep holding still until a plan comes). A stall request
     (:attr:`swarm_planner.degraded.ReplanRequest.stalled`) holds it likewise until it is
-    answered: by a plan that retires the spares, or the planner's word that none comes.
+    answered: by a plan that retires a spare, or the planner's word that none comes.
 
     Parameters
     ----------

@@ -25,7 +25,7 @@ kills the run is bit for bit the one without them.
 Stalls: an agent that counts the swarm stalled on its plan sends its
 stall request (:class:`swarm_agent.faults.StallWatch`) after its turn, as the agent node
 does; it is planned before the next step (the sim node holds its clock for it), and a plan
-that retires the spares retires them as above. A stall request that fails leaves the swarm
+that retires a spare retires it as above. A stall request that fails leaves the swarm
 on its plan.
 """
 

@@ -40,7 +40,7 @@ the first request for its set of dead agents until the plan for its live agents 
 most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`). When the planner says
 that no plan will come for the sim's set of dead agents (every request failed), the swarm
 cannot move again and the run ends there (``no_plan``). An agent's stall request holds the
-clock too, until its answer: a plan that retires the spares, or the word that none comes
+clock too, until its answer: a plan that retires a spare, or the word that none comes
 (the swarm then goes on with its plan).
 ``drop_probability`` loses each bearings message with that probability (seeded by ``seed``,
 :class:`swarm_agent.faults.Dropper`); the truth is drawn first, so the physics does not
@@ -357,7 +357,7 @@ class SimNode(Node):
             if self.done:
                 return
         if retiring:
-            self.replan_hold.answer_stalls()   # a stall's plan retires the spares
+            self.replan_hold.answer_stalls()   # a stall's plan retires a spare
         self.replan_hold.planned.add(tuple(live))
         if self.held and not self._hold():
             self._begin_step()

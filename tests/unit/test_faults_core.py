@@ -608,7 +608,7 @@ def test_the_sim_holds_its_clock_for_a_stall_request_until_it_is_answered():
     everybody = list(range(8))
     hold.stalled(())                                        # nobody died; the swarm stalled
     assert hold.hold([], everybody, 0.0) and hold.hold([], everybody, 5.0)
-    hold.answer_stalls()                                    # a plan retiring the spares
+    hold.answer_stalls()                                    # a plan retiring a spare
     assert not hold.hold([], [0, 1, 2, 3, 4, 5], 6.0)
     hold.stalled(())                                        # a late request of the same set
     assert not hold.hold([], [0, 1, 2, 3, 4, 5], 7.0)
