@@ -323,7 +323,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
         s = run.summary
         runs.append({'seed': seed, 'reached': s['reached'], 'reason': s['reason'],
                      'steps': s['steps'], 'final_load_error': s['final_load_error'],
-                     'blocked_steps': s['blocked_steps'], 'takeovers': s.get('takeovers'),
+                     'max_tilt_deg': s['max_tilt_deg'], 'blocked_steps': s['blocked_steps'],
+                     'takeovers': s.get('takeovers'),
                      'load_fell': s.get('load_fell'), 'retired': s.get('retired'),
                      'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
                                                         'status', 'cpu_s',

@@ -61,6 +61,10 @@ class SimWorld:
         self.switches = 0
         self.blocked: dict[str, int] = {}
         self.path_length = 0.0
+        #: The largest tilt of the true load so far [rad]: the plan keeps ``limits.max_tilt``
+        #: in the belief it was made on; the truth may tilt more (the agents step on
+        #: estimates).
+        self.max_tilt = _tilt(self.state.rotation)
 
     # --- per time-step -----------------------------------------------------------------------
 
@@ -135,6 +139,7 @@ class SimWorld:
         if not np.array_equal(new.carrying, self.state.carrying):
             self.switches += 1
         self.path_length += float(np.linalg.norm(new.position - self.state.position))
+        self.max_tilt = max(self.max_tilt, _tilt(new.rotation))
         self.state = new
 
     def end_step(self) -> None:
@@ -176,5 +181,11 @@ class SimWorld:
             'switches': self.switches,
             'final_load_error': self.load_error(),
             'load_path_length': self.path_length,
+            'max_tilt_deg': float(np.degrees(self.max_tilt)),
             'blocked_steps': dict(sorted(self.blocked.items())),
         }
+
+
+def _tilt(rotation: NDArray[np.float64]) -> float:
+    """Return the angle [rad] between the load's normal R e_z and the vertical."""
+    return float(np.arccos(np.clip(rotation[2, 2], -1.0, 1.0)))
