@@ -69,7 +69,8 @@ ARRIVAL_STEPS = 2.0
 SHORTENING_GAIN = 20.0
 #: After this many turns in a row waiting because its belief tilts the load beyond the bound
 #: (the estimates' errors can put it there, and every step would then be refused), an agent
-#: takes the steps that do not tilt it further (``LocalPlanner.agent_step(recover=True)``).
+#: takes the steps that do not tilt it further, or, as a carrier with none toward its
+#: way-point, the step that levels the load most (``LocalPlanner.agent_step(recover=True)``).
 RECOVER_AFTER = 3
 #: The gap an agent keeps from the other agents on its belief, as a fraction of the planner's
 #: ``limits.inflation`` (which the plan keeps between agents,

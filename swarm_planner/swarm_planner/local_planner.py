@@ -102,8 +102,9 @@ class AgentStep:
         i.
     mode : str
         ``'advance'`` (along zeta_i), ``'crawl'`` (on an obstacle or bound), ``'release'`` (it
-        handed the load over, then stepped), ``'arrived'`` (on its way-point position; no
-        move) or ``'wait'`` (no admissible step this turn).
+        handed the load over, then stepped), ``'level'`` (recovering beyond the tilt bound: a
+        carrier's step that raises n_z, :meth:`LocalPlanner.agent_step`), ``'arrived'`` (on
+        its way-point position; no move) or ``'wait'`` (no admissible step this turn).
     delta : ndarray, shape (2,)
         The displacement taken [m; world frame] (zero for ``'arrived'`` and ``'wait'``).
     states : tuple of CState
@@ -454,13 +455,24 @@ class LocalPlanner:
             heads for its leashed aim (:func:`leash_aims`), as :meth:`arc` plans it.
         recover : bool
             ``state`` may tilt beyond the bound (a live belief, after waiting there): admit
-            the steps that do not tilt the load further (:meth:`tilt_bound`).
+            the steps that do not tilt the load further (:meth:`tilt_bound`), and a carrier
+            that has none toward its way-point levels the load instead (mode ``'level'``,
+            the step of :meth:`level` that raises n_z most): waiting there, the belief stays
+            beyond the bound for good (fig4 without a fault, seed 4: the swarm stalled;
+            with the levelling step it reaches, docs/RESULTS.md, faults, "Session 11").
         """
         self._cos_tilt = self.tilt_bound(state) if recover else None
         try:
-            return self._agent_step(state, int(i), target, rng, aim, origin)
+            step = self._agent_step(state, int(i), target, rng, aim, origin)
         finally:
             self._cos_tilt = None
+        if recover and step.mode == 'wait' and step.reason == 'tilt' and state.carrying[i]:
+            level = self._level_step(state, int(i))
+            if level is not None:
+                s2, _, grasped, released = level
+                return AgentStep(i, 'level', s2.agents[i] - state.agents[i], (s2,), grasped,
+                                 released, 'tilt')
+        return step
 
     def _agent_step(self, state: CState, i: int, target: CState,
                     rng: np.random.Generator | None, aim: FloatArray | None,

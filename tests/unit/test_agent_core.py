@@ -99,6 +99,34 @@ def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_fu
     assert planner.agent_step(tilted, free, goal).mode == 'wait'    # the bound is back
 
 
+def test_a_recovering_carrier_that_would_wait_on_the_tilt_levels_the_load() -> None:
+    """Beyond the bound, a carrier with no level-keeping step toward its aim levels instead."""
+    from dataclasses import replace
+
+    from swarm_planner.cprm import make_planner, start_state
+    scenario = load_scenario(DATA / 'oct8free.yaml')
+    scenario = replace(scenario, limits=replace(scenario.limits, max_tilt=np.deg2rad(1.0)))
+    planner = make_planner(scenario)
+    s0 = start_state(planner, scenario)
+    i = int(np.flatnonzero(s0.carrying)[0])
+    out = s0.agents[i] - s0.nodes[i, :2]
+    tilted = planner.space.move_agent(s0, i, 0.03 * out / np.linalg.norm(out)).state
+    levelled = 0
+    for j in np.flatnonzero(tilted.carrying):
+        aim = tilted.agents[j] + [0.05, 0.0]
+        waits = planner.agent_step(tilted, int(j), tilted, aim=aim)
+        step = planner.agent_step(tilted, int(j), tilted, aim=aim, recover=True)
+        if step.mode != 'level':
+            continue
+        levelled += 1
+        assert waits.mode == 'wait' and waits.reason == 'tilt'
+        assert step.state.rotation[2, 2] > tilted.rotation[2, 2]
+        assert 0.0 < np.linalg.norm(step.delta) <= scenario.limits.step + 1e-12
+        np.testing.assert_allclose(step.state.agents[j], tilted.agents[j] + step.delta)
+        assert planner.violation(step.state, cos_tilt=tilted.rotation[2, 2]) == ''
+    assert levelled >= 1
+
+
 def test_every_agent_judges_the_swarms_arrival_on_the_same_shared_estimates(short6) -> None:
     """An agent's own arrival test takes the estimate it shared, not its updated one.
 
