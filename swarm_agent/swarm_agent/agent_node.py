@@ -43,7 +43,8 @@ Faults (issue 7)
   :data:`swarm_agent.core.STALL_TURNS`; by the shared estimates) has stalled: the agent asks
   once per set of dead agents for a plan from where it stands (a stall request,
   :class:`swarm_agent.faults.StallWatch`; the sim holds its clock until the answer); the
-  answer under the planner's ``spare_policy`` ``retire_on_stall`` retires a spare.
+  answer under the planner's ``spare_policy`` ``retire_on_stall`` retires a spare, or, with
+  none left, is a plan for the same agents, which replaces the one they are on.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that
@@ -326,7 +327,7 @@ class AgentNode(Node):
                 self._event('retired', None)
                 self.get_logger().warning(f'retired by the {self.retired}: letting go of the '
                                           'rod, standing still')
-        self._offer_replan()
+        self._offer_replan(live)
         self._advance()
 
     # --- faults: deaths, deadlines ---------------------------------------------------------
@@ -361,16 +362,31 @@ class AgentNode(Node):
         self._event('replan_requested', None, step, dead=list(self.takeover.dead))
         self._offer_replan()
 
-    def _offer_replan(self) -> None:
-        if self.takeover is None or self.takeover.has_plan():
+    def _offer_replan(self, newest: tuple[int, ...] | None = None) -> None:
+        """Take the re-plan for the agents that carry now, if it has come.
+
+        ``newest``: the agents of the plan that just came. A plan for exactly the agents that
+        carry now replaces the one they are on (a stall's, planned from where they stand when
+        no spare is left to retire).
+        """
+        if self.stranded or self.retired:
             return
-        waypoints = self._replans.get(self.takeover.live)
-        if waypoints is not None and self.takeover.offer(self.takeover.live, waypoints):
-            self._event('replan_received', None, self.sync.predicted // STEP_PERIOD_NS
-                        if self.sync.predicted is not None else 0,
-                        waypoints=len(waypoints.configurations))
-            self.get_logger().info(f're-plan received for agents {list(self.takeover.live)}: '
-                                   f'{len(waypoints.configurations)} way-points')
+        whole = self.takeover is None
+        live = tuple(range(self.n_agents)) if whole else self.takeover.live
+        if (whole or self.takeover.has_plan()) and newest != live:
+            return
+        waypoints = self._replans.get(live)
+        if waypoints is None:
+            return
+        if whole:
+            self.core.set_plan(waypoints)
+        elif not self.takeover.offer(live, waypoints):
+            return
+        self._event('replan_received', None, self.sync.predicted // STEP_PERIOD_NS
+                    if self.sync.predicted is not None else 0,
+                    waypoints=len(waypoints.configurations))
+        self.get_logger().info(f're-plan received for agents {list(live)}: '
+                               f'{len(waypoints.configurations)} way-points')
 
     def _check_deadline(self) -> None:
         """Steady timer: expire an update that waited longer than ``liveness_timeout``."""

@@ -19,7 +19,8 @@ Pure Python and numpy, no rclpy.
 - :class:`StallWatch`: when the agent counts the swarm stalled on its plan
   (:attr:`~swarm_agent.core.AgentCore.stalled`), it asks the planner once, for its set of
   dead agents, for a plan from where the swarm stands (:attr:`~swarm_planner.degraded.
-  ReplanRequest.stalled`). A plan that retires a spare reaches it as a retirement does.
+  ReplanRequest.stalled`). A plan that retires a spare reaches it as a retirement does; with
+  no spare left, the plan is for the same agents and replaces theirs (:meth:`Takeover.offer`).
 """
 
 from __future__ import annotations
@@ -229,7 +230,10 @@ class Takeover:
         return x
 
     def offer(self, live: tuple[int, ...], waypoints: Waypoints) -> bool:
-        """Take a re-plan if it is for exactly the agents alive; tell whether it was taken."""
+        """Take a re-plan if it is for exactly the agents alive; tell whether it was taken.
+
+        A later plan for the same agents (a stall's, with no spare left) replaces the first.
+        """
         if tuple(live) != self.live or waypoints.n_agents != len(self.live):
             return False
         self.core.set_plan(waypoints)

@@ -243,8 +243,10 @@ REPLAN_TIME_LIMIT = 120.0
 #: - ``'retire_on_stall'``: keep the spares while the plan with them goes on; when the swarm
 #:   stalls on it (an agent's stall request, :attr:`ReplanRequest.stalled`,
 #:   :data:`swarm_agent.core.STALL_TURNS`), re-plan from where it stalled without one spare
-#:   (:func:`_slackest`), and so on at each stall while spares are left. A second death
-#:   finds a spare while the plan with the spares goes well.
+#:   (:func:`_slackest`), and so on at each stall while spares are left; with none left,
+#:   re-plan from where it stalled for the same agents (once per set of agents: a plan that
+#:   stalls again is kept). A second death finds a spare while the plan with the spares
+#:   goes well.
 SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
 #: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 / no fault (docs/RESULTS.md, faults, "Session
@@ -437,8 +439,9 @@ class Replanner:
 
     Requests are keyed by :attr:`ReplanRequest.key`: a stall request for a set of dead
     agents is planned apart from the death's. Only ``'retire_on_stall'`` plans stall
-    requests; under the other policies each fails at once (``error``: the policy), so that
-    every request gets its answer.
+    requests (without one spare, or, with none left, for the same agents: the record's
+    ``mode`` is then ``'keep'``); under the other policies each fails at once (``error``:
+    the policy), so that every request gets its answer.
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = REPLAN_TIME_LIMIT,
@@ -479,8 +482,9 @@ class Replanner:
         """Return how the attempts of a key treat the spares.
 
         ``'keep'`` or ``'retire'`` (the policy's, for a death; ``'retire_on_stall'`` keeps
-        them then), for a stall ``'retire'`` under ``'retire_on_stall'`` and ``'refused'``
-        under the others (the attempt fails at once, so that the request has its answer).
+        them then), for a stall ``'retire'`` under ``'retire_on_stall'`` (one spare; with
+        none left the attempt keeps every agent) and ``'refused'`` under the others (the
+        attempt fails at once, so that the request has its answer).
         """
         if key[1]:
             return 'retire' if self.spare_policy == 'retire_on_stall' else 'refused'
@@ -551,10 +555,10 @@ class Replanner:
             pose = fit_pose(self.scenario.platform, c)
             reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
             retired = spares(start, live) if mode == 'retire' else ()
-            if request.stalled and not retired:
-                raise RuntimeError('the swarm stalled with no spare to retire')
-            if request.stalled:
+            if request.stalled and retired:
                 retired = (_slackest(start, live, retired),)
+            elif request.stalled:
+                record['mode'] = 'keep'   # no spare left: from where it stands, as it is
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
                 # the same pose (the settle re-solves it).
@@ -638,7 +642,8 @@ class ReplanRequest:
         The requester's belief of the whole swarm (N agents, Eq. 5).
     stalled : bool
         The swarm made no progress on its plan (:data:`swarm_agent.core.STALL_TURNS`): a plan
-        from where it stands, without one spare (``spare_policy='retire_on_stall'``).
+        from where it stands, without one spare if one is left
+        (``spare_policy='retire_on_stall'``).
     """
 
     requester: int

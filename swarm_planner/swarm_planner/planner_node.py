@@ -22,8 +22,9 @@ every agent left has had its attempt and all failed, it says so, latched, on
 with more than six agents left is for the six carriers of its start, and the agents it
 leaves out let go of their rods and park; with ``retire_on_stall`` (the default) the spares
 are kept until the swarm stalls on its plan. An agent that counts the swarm stalled asks
-with a stall request; each gets its answer, a plan without one spare or, once every agent
-left has failed, the failure (flagged ``stalled``: the swarm stays on its plan).
+with a stall request; each gets its answer, a plan without one spare (with no spare left,
+a plan for the same agents from where they stand, which replaces theirs) or, once every
+agent left has failed, the failure (flagged ``stalled``: the swarm stays on its plan).
 ``result_path``: on shutdown, a JSON file listing the re-plans.
 """
 

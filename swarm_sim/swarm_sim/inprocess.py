@@ -25,8 +25,8 @@ kills the run is bit for bit the one without them.
 Stalls: an agent that counts the swarm stalled on its plan sends its
 stall request (:class:`swarm_agent.faults.StallWatch`) after its turn, as the agent node
 does; it is planned before the next step (the sim node holds its clock for it), and a plan
-that retires a spare retires it as above. A stall request that fails leaves the swarm
-on its plan.
+that retires a spare retires it as above; a plan for the agents that carry (no spare was
+left) replaces theirs. A stall request that fails leaves the swarm on its plan.
 """
 
 from __future__ import annotations
@@ -99,6 +99,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     stranded = [False] * n
     watches = [StallWatch(i) for i in range(n)]
     arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
+    heard: dict[tuple[int, ...], Waypoints] = {}    # the newest plan arrived, by its agents
     limit = max_steps or scenario.limits.max_steps
     out = InProcessRun(summary={})
     shared: dict[int, AgentEstimate] = {
@@ -117,7 +118,6 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 out.events.append({'event': 'dead', 'agent': i, 'peers': sorted(gone),
                                    'step': world.k})
                 try:
-                    heard = {live: wp for when, live, wp in arriving if when <= world.k}
                     takeovers[i] = Takeover(core, dead[i], seed, takeovers[i], heard)
                     replanner.request(takeovers[i].request)
                 except DegradedError as err:
@@ -134,18 +134,27 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             # Every request failed: nobody moves again (the sim node's no_plan).
             out.events.append({'event': 'no_plan', 'step': world.k, 'dead': world.no_plan})
             break
-        for when, live, waypoints in arriving:
-            if when <= world.k:
-                # A plan without some live agents retires them (the sim node's _on_replan):
-                # they let go and park; the others see their beacons go dark next step.
-                for j in retired_agents(world.live, live):
-                    world.retire(j)
-                    out.events.append({'event': 'retired', 'agent': j, 'step': world.k})
-                if world.fallen:
-                    break
-                for take in takeovers:
-                    if take is not None and not take.has_plan():
-                        take.offer(live, waypoints)
+        due = [a for a in arriving if a[0] <= world.k]
+        arriving = [a for a in arriving if a[0] > world.k]
+        for _, live, waypoints in due:
+            # A plan without some live agents retires them (the sim node's _on_replan):
+            # they let go and park; the others see their beacons go dark next step.
+            for j in retired_agents(world.live, live):
+                world.retire(j)
+                out.events.append({'event': 'retired', 'agent': j, 'step': world.k})
+            if world.fallen:
+                break
+            heard[live] = waypoints
+            # A plan for the agents that carry now replaces theirs (a stall's, with no spare
+            # left to retire), as the agent node takes it.
+            for i in live:
+                if takeovers[i] is not None:
+                    takeovers[i].offer(live, waypoints)
+                elif live == tuple(range(n)) and not stranded[i]:
+                    agents[i].set_plan(waypoints)
+        for take in takeovers:
+            if take is not None and not take.has_plan() and take.live in heard:
+                take.offer(take.live, heard[take.live])
         if world.reached() or world.fallen or world.k >= limit:
             break
         peers_now = dict(shared)

@@ -40,8 +40,8 @@ the first request for its set of dead agents until the plan for its live agents 
 most ``replan_hold`` seconds; :class:`swarm_sim.faults.ReplanHold`). When the planner says
 that no plan will come for the sim's set of dead agents (every request failed), the swarm
 cannot move again and the run ends there (``no_plan``). An agent's stall request holds the
-clock too, until its answer: a plan that retires a spare, or the word that none comes
-(the swarm then goes on with its plan).
+clock too, until its answer: a plan that retires a spare (with none left, a plan for the
+agents that stalled), or the word that none comes (the swarm then goes on with its plan).
 ``drop_probability`` loses each bearings message with that probability (seeded by ``seed``,
 :class:`swarm_agent.faults.Dropper`); the truth is drawn first, so the physics does not
 depend on it. The agents' ``liveness_timeout`` must be well below ``turn_timeout``: a turn
@@ -358,6 +358,8 @@ class SimNode(Node):
                 return
         if retiring:
             self.replan_hold.answer_stalls()   # a stall's plan retires a spare
+        else:   # or, with no spare left, is for the agents that stalled
+            self.replan_hold.answer_stalls(tuple(sorted(set(range(self.n)) - set(live))))
         self.replan_hold.planned.add(tuple(live))
         if self.held and not self._hold():
             self._begin_step()

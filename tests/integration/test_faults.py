@@ -191,6 +191,37 @@ def test_a_stalled_swarm_asks_and_a_spare_is_retired(oct8, oct8_plan, domain_id,
     assert report['reason'] in ('goal', 'step_limit')
 
 
+def test_a_stalled_swarm_with_no_spare_gets_a_plan_from_where_it_stands(
+        short6, short6_plan, domain_id, tmp_path):
+    """Six agents, no spare: the stall's plan is for the six, and it replaces theirs live.
+
+    ``test_stall.test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stands``
+    live: the request, the sim's hold until the plan, every agent taking the new plan for the
+    agents it carries with already (the protocol; reaching depends on the belief planned).
+    """
+    plan = load_plan_file(short6_plan, 6).as_matrix()[[0, -1]]
+    plan[1, 1:12:2] += 0.5
+    plan[1, 13::3] += 0.5
+    walled = tmp_path / 'plan.json'
+    walled.write_text(json.dumps({'waypoints': plan.tolist()}))
+    out = tmp_path / 'run'
+    result = run_scenario(out, domain_id, '--scenario', str(short6), '--seed', '3', '--plan',
+                          str(walled), '--stall-turns', '30', '--replan-time-limit', '60',
+                          timeout=300.0)
+    report = read_report(out, result)
+    replans = report['replan_details']
+    assert replans and all(r['stalled'] and r['dead'] == [] for r in replans)
+    assert all(r['mode'] == 'keep' and 'retired' not in r for r in replans)
+    published = [r for r in replans if r['status'] == 'published']
+    assert len(published) == 1 and replans[-1] is published[0]
+    assert report['retired'] == {} and report['agents_lost'] == {}
+    for i, agent in report['agent_results'].items():
+        events = [e['event'] for e in agent['events']]
+        assert events[:2] == ['stall_requested', 'replan_received'], (i, events)
+    assert report['replan_hold']['holds'] >= 1 and report['replan_hold']['gave_up'] == 0
+    assert report['reason'] in ('goal', 'step_limit')
+
+
 # --- an agent goes silent; a lossy network -------------------------------------------------------
 
 def test_a_silent_agent_is_lost_then_found_and_its_covariance_grows(

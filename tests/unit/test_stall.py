@@ -67,14 +67,15 @@ def test_a_swarm_that_gets_closer_is_not_stalled(oct8):
     assert not core.stalled
 
 
-def plan_into_the_wall(plan: Waypoints) -> Waypoints:
-    """The oct8free plan with its goal way-point moved 0.9 m in y: past the wall at y = 2 m.
+def plan_into_the_wall(plan: Waypoints, dy: float = 0.9) -> Waypoints:
+    """A start and goal plan with its goal way-point moved dy in y: past the wall at y = 2 m.
 
     The swarm heads there, the wall stops it, and it makes no progress: a stall.
     """
-    m = plan.as_matrix().copy()
-    m[1, 1:16:2] += 0.9      # the agents' y
-    m[1, 17::3] += 0.9       # the load nodes' y
+    m = plan.as_matrix()[[0, -1]].copy()
+    n = plan.n_agents
+    m[1, 1:2 * n:2] += dy     # the agents' y
+    m[1, 2 * n + 1::3] += dy  # the load nodes' y
     return Waypoints.from_matrix(m)
 
 
@@ -104,3 +105,23 @@ def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8
     assert all(e['stalled'] and e['status'] == 'failed' and "'keep'" in e['error']
                for e in failed)
     assert not kept.summary['reached'] and 'retired' not in kept.summary
+
+
+def test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stands():
+    """Six agents, no spare: the stall's plan is for the six, from where they stand."""
+    from swarm_planner.planner_node import plan_waypoints
+    scenario = load_scenario(DATA / 'short6.yaml')
+    wall = plan_into_the_wall(plan_waypoints(scenario, seed=0, time_limit=60.0), dy=0.5)
+    run = run_inprocess(scenario, wall, seed=3, stall_turns=30,
+                        replanner=Replanner(scenario, 3, time_limit=60.0))
+    stalls = [e for e in run.events if e['event'] == 'stalled']
+    replans = [e for e in run.events if e['event'] == 'replan']
+    assert stalls and replans and all(e['stalled'] for e in replans)
+    assert [e['status'] for e in replans][-1] == 'published'
+    assert all(e['mode'] == 'keep' and 'retired' not in e for e in replans)
+    assert replans[-1]['step'] == stalls[0]['step'] + 1
+    assert run.summary['reached'], run.summary
+    # Refused (the policy 'keep'), the six stay stalled against the wall.
+    kept = run_inprocess(scenario, wall, seed=3, stall_turns=30, max_steps=run.summary['steps'],
+                         replanner=Replanner(scenario, 3, time_limit=60.0, spare_policy='keep'))
+    assert not kept.summary['reached']
