@@ -135,7 +135,8 @@ class MoveError(ValueError):
 
     Reasons: ``'overextended'`` (a free rod beyond L + dL), ``'blocked'`` (a free rod pushed
     below L and no carrier can hand over), ``'singular'`` (the carrying rods cannot hold the
-    load's six DOF), ``'unreachable'`` (the corrector found no nearby pose), ``'input'``.
+    load's six DOF), ``'unreachable'`` (the corrector found no nearby pose), ``'floor'`` (a
+    node of the load below the floor: the mirrored solution), ``'input'``.
     """
 
     def __init__(self, reason: str, message: str, agent: int | None = None) -> None:
@@ -951,6 +952,11 @@ class CSpace:
         if self.singular(moved):
             raise MoveError('singular', 'the move ends where the carrying rods cannot hold '
                             f'the load (cond {self.rod_block_cond(moved):.3g})')
+        if moved.nodes[:, 2].min() < 0.0:
+            # The pose equations also hold for the load mirrored through the floor; a move
+            # past a near-flat rod can land there (the sim refuses it likewise).
+            raise MoveError('floor', 'the move ends with a node of the load below the floor '
+                            f'(z = {moved.nodes[:, 2].min():.4f} m)')
         return moved
 
     def _in_contact(self, s: CState) -> bool:

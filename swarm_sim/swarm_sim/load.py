@@ -114,7 +114,7 @@ class LoadMoveError(ValueError):
 
     Reasons: ``'overextended'``, ``'blocked'``, ``'singular'``, ``'unreachable'`` (no pose
     near the current one holds the carrying rods at L: the edge of the mechanism's reach),
-    ``'input'``.
+    ``'floor'`` (a node of the load would be below the floor), ``'input'``.
     """
 
     def __init__(self, reason: str, message: str, agent: int | None = None) -> None:
@@ -681,6 +681,7 @@ class LoadSim:
                 moved = self._let_go_in_tension(moved)
             self._check_free(moved)
         self._refuse_singular(moved)
+        self._refuse_floor(moved)
         return moved
 
     def _let_go_in_tension(self, s: LoadState) -> LoadState:
@@ -707,8 +708,8 @@ class LoadSim:
 
         The agents do not move; the load's pose is re-solved on the five carriers left and
         the free rod that takes over (module docstring). Raises :class:`LoadMoveError`
-        (``'blocked'``, the state unchanged) when no free rod can take over, and
-        ``'input'`` when rod i does not carry.
+        (``'blocked'``, the state unchanged) when no free rod can take over, ``'floor'`` when
+        the load would settle below the floor, and ``'input'`` when rod i does not carry.
         """
         if not 0 <= int(i) < self.n or not state.carrying[int(i)]:
             raise LoadMoveError('input', f'rod {i} does not carry: nothing to let go', agent=i)
@@ -716,6 +717,7 @@ class LoadSim:
         if best is None:
             raise LoadMoveError('blocked', f'rod {i} cannot let go: no free rod can take the '
                                 'load over', agent=int(i))
+        self._refuse_floor(best)
         return best
 
     def _settled(self, s: LoadState, mask: NDArray[np.bool_]) -> LoadState | None:
@@ -755,6 +757,21 @@ class LoadSim:
             if force > best_force:
                 best, best_force = cand, force
         return best
+
+    def _below_floor(self, s: LoadState) -> bool:
+        """Tell whether a node of the load is below the floor (z < 0).
+
+        The pose equations also hold for the load mirrored through the floor, and a move past
+        a near-flat rod can land there (fig4 after a death, seed 0: the lowest node went from
+        112 mm to -83 mm in one agent step, and the load ended under the floor, its centre at
+        z = -0.19 m): a load cannot pass through the floor, so such a move is refused.
+        """
+        return bool(s.nodes(self.platform)[:, 2].min() < 0.0)
+
+    def _refuse_floor(self, s: LoadState) -> None:
+        if self._below_floor(s):
+            raise LoadMoveError('floor', 'a node of the load would be below the floor '
+                                f'(z = {s.nodes(self.platform)[:, 2].min():.4f} m)')
 
     def _refuse_singular(self, s: LoadState) -> None:
         rep = self.singularity(s)

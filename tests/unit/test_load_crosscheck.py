@@ -8,6 +8,7 @@ carrying sets for N > 6, and refuse the same moves.
 """
 
 import numpy as np
+import pytest
 
 from swarm_msgs_py.types import LoadPose, PlatformSpec
 from swarm_planner.cspace import CSpace, MoveError
@@ -101,3 +102,29 @@ def test_simultaneous_moves_give_the_same_load_pose():
         simultaneous=True)
     assert done > 150
     assert worst < 1e-6
+
+
+def test_both_models_refuse_a_load_below_the_floor():
+    """The pose equations hold for the load mirrored through the floor; neither model goes on.
+
+    (fig4 after a death, seed 0: one agent step took the sim's lowest node from 112 mm to
+    -83 mm, and the run ended with the load under the floor.)
+    """
+    hexagon = PlatformSpec.regular_polygon(6, 0.25, 0.3)
+    sim, space = LoadSim(hexagon), CSpace(hexagon)
+    above = sim.initial_state(LoadPose.from_euler([0.0, 0.0, 0.2], 0.3, 0.05, -0.03))
+    flip = np.diag([1.0, 1.0, -1.0])
+    mirror = LoadPose(above.position * [1.0, 1.0, -1.0], flip @ above.rotation @ flip)
+    carriers = np.flatnonzero(above.carrying)
+    below = sim.state(above.agents, mirror, carriers)
+    np.testing.assert_allclose(below.rod_lengths(hexagon), 0.3, atol=1e-9)   # a solution
+    assert below.nodes(hexagon)[:, 2].max() < 0.0
+    d = np.zeros((6, 2))
+    d[0] = [0.002, 0.0]
+    with pytest.raises(LoadMoveError) as sim_err:
+        sim.step(below, d)
+    with pytest.raises(MoveError) as space_err:
+        space.move_agent(space.state(above.agents, mirror, carriers), 0, d[0])
+    assert sim_err.value.reason == space_err.value.reason == 'floor'
+    sim.step(above, d)                                            # above the floor: moves
+    space.move_agent(space.state(above.agents, above.pose(), carriers), 0, d[0])
