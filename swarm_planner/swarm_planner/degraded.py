@@ -251,7 +251,9 @@ SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
 #: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 / no fault (docs/RESULTS.md, faults, "Session
 #: 10"): the load reached the goal 6 / 8 / 9 of 10 times with it, 5 / 8 / 9 with 'keep',
-#: 10 / 0 / - with 'retire'; no load fell with it or with 'keep'.
+#: 10 / 0 / - with 'retire'; no load fell with it or with 'keep'. Session 11 (the levelling
+#: in recovery, the floor): 5 / 8 / 10 with it, one load fell (one death, seed 1: the stall's
+#: retired spare carried in the truth).
 SPARE_POLICY = 'retire_on_stall'
 
 
