@@ -152,6 +152,18 @@ def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_
     assert 'did not reach the goal (no_plan)' in result.stdout
 
 
+def plan_into_the_wall(plan_file: Path, n: int, dy: float, out: Path) -> Path:
+    """Write the start and goal of a plan with the goal moved dy in y, past the wall at y = 2.
+
+    ``tests/unit/test_stall.py``'s ``plan_into_the_wall``, as a plan file for ``--plan``.
+    """
+    plan = load_plan_file(plan_file, n).as_matrix()[[0, -1]]
+    plan[1, 1:2 * n:2] += dy      # the agents' y
+    plan[1, 2 * n + 1::3] += dy   # the load nodes' y
+    out.write_text(json.dumps({'waypoints': plan.tolist()}))
+    return out
+
+
 def test_a_stalled_swarm_asks_and_a_spare_is_retired(oct8, oct8_plan, domain_id, tmp_path):
     """The stall's wiring live: the request, the sim's hold, the plan without a spare.
 
@@ -161,11 +173,7 @@ def test_a_stalled_swarm_asks_and_a_spare_is_retired(oct8, oct8_plan, domain_id,
     the planner took first (in-process, all of them are queued at once and the least tilted
     is planned); what is asserted is the protocol, and that every request was answered.
     """
-    plan = load_plan_file(oct8_plan, 8).as_matrix()
-    plan[1, 1:16:2] += 0.9
-    plan[1, 17::3] += 0.9
-    walled = tmp_path / 'plan.json'
-    walled.write_text(json.dumps({'waypoints': plan.tolist()}))
+    walled = plan_into_the_wall(oct8_plan, 8, 0.9, tmp_path / 'plan.json')
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(walled), '--spare-policy', 'retire_on_stall', '--stall-turns',
@@ -199,11 +207,7 @@ def test_a_stalled_swarm_with_no_spare_gets_a_plan_from_where_it_stands(
     live: the request, the sim's hold until the plan, every agent taking the new plan for the
     agents it carries with already (the protocol; reaching depends on the belief planned).
     """
-    plan = load_plan_file(short6_plan, 6).as_matrix()[[0, -1]]
-    plan[1, 1:12:2] += 0.5
-    plan[1, 13::3] += 0.5
-    walled = tmp_path / 'plan.json'
-    walled.write_text(json.dumps({'waypoints': plan.tolist()}))
+    walled = plan_into_the_wall(short6_plan, 6, 0.5, tmp_path / 'plan.json')
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(short6), '--seed', '3', '--plan',
                           str(walled), '--stall-turns', '30', '--replan-time-limit', '60',

@@ -72,9 +72,8 @@ def test_the_belief_and_the_planner_let_a_rod_in_tension_go_as_the_sim_does() ->
     assert let_go >= 2
 
 
-def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_further(
-        ) -> None:
-    """Outside the tilt bound every step is refused; recovering, the level-keeping ones not."""
+def tilted_oct8free():
+    """oct8free with a 1 deg tilt bound, and its start tilted beyond it (3 cm of a carrier)."""
     from dataclasses import replace
 
     from swarm_planner.cprm import make_planner, start_state
@@ -84,7 +83,14 @@ def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_fu
     s0 = start_state(planner, scenario)
     i = int(np.flatnonzero(s0.carrying)[0])
     out = s0.agents[i] - s0.nodes[i, :2]
-    tilted = planner.space.move_agent(s0, i, 0.03 * out / np.linalg.norm(out)).state
+    return scenario, planner, planner.space.move_agent(s0, i, 0.03 * out
+                                                       / np.linalg.norm(out)).state
+
+
+def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_further(
+        ) -> None:
+    """Outside the tilt bound every step is refused; recovering, the level-keeping ones not."""
+    scenario, planner, tilted = tilted_oct8free()
     assert tilted.rotation[2, 2] < planner.cos_max_tilt            # beyond 1 deg
     goal = planner.space.state(tilted.agents + [0.01, 0.0], tilted.pose(), tilted.carriers)
     free = int(np.flatnonzero(~tilted.carrying)[0])
@@ -101,16 +107,7 @@ def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_fu
 
 def test_a_recovering_carrier_that_would_wait_on_the_tilt_levels_the_load() -> None:
     """Beyond the bound, a carrier with no level-keeping step toward its aim levels instead."""
-    from dataclasses import replace
-
-    from swarm_planner.cprm import make_planner, start_state
-    scenario = load_scenario(DATA / 'oct8free.yaml')
-    scenario = replace(scenario, limits=replace(scenario.limits, max_tilt=np.deg2rad(1.0)))
-    planner = make_planner(scenario)
-    s0 = start_state(planner, scenario)
-    i = int(np.flatnonzero(s0.carrying)[0])
-    out = s0.agents[i] - s0.nodes[i, :2]
-    tilted = planner.space.move_agent(s0, i, 0.03 * out / np.linalg.norm(out)).state
+    scenario, planner, tilted = tilted_oct8free()
     levelled = 0
     for j in np.flatnonzero(tilted.carrying):
         aim = tilted.agents[j] + [0.05, 0.0]
