@@ -674,8 +674,7 @@ def verify_path(planner: LocalPlanner, path: list[CState], pickup_steps: int = 0
         dist = np.linalg.norm(s.nodes[:, None] - s.nodes[None], axis=-1)[iu]
         out['rigidity_error_m'] = max(out['rigidity_error_m'],
                                       float(np.max(np.abs(dist - ref))))
-        out['collisions'] += int(planner.world.collides(s.agents, s.nodes,
-                                                        (s.position, s.rotation)))
+        out['collisions'] += int(planner.collides(s))
         t = float(np.rad2deg(np.arccos(np.clip(s.rotation[2, 2], -1.0, 1.0))))
         out['max_tilt_deg'] = max(out['max_tilt_deg'], t)
         out['tilt_violations'] += int(t > np.rad2deg(planner.limits.max_tilt) + 1e-6)

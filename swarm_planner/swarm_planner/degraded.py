@@ -308,7 +308,11 @@ def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
     inflated by the largest of :data:`MARGIN_FRACTIONS` of ``limits.inflation`` that the
     start allows, then the dead bodies likewise (at most the obstacles' margin). One
     inflation is applied to every obstacle of the collision world, so a body's margin m is
-    made by its cylinder: radius r + m - inflation (and its height likewise).
+    made by its cylinder: radius r + m - inflation (and its height likewise). The collisions
+    alone decide (:meth:`~swarm_planner.local_planner.LocalPlanner.collides`): a start
+    beyond the tilt bound is levelled from there, and one that collides with a margin cannot
+    be (chosen by its first violation, the tilt, such a start kept the widest margins, and 8
+    of fig4's stall requests after a death failed so in session 11, docs/RESULTS.md).
 
     Returns
     -------
@@ -329,7 +333,7 @@ def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
             world = replace(reduced, obstacles=reduced.obstacles[:static] + tuple(
                 Cylinder(b.center, b.radius - shrink, b.height - shrink) for b in bodies))
             planner = make_planner(world, inflation=outer)
-            if planner.violation(start) != 'collision':
+            if not planner.collides(start):
                 return planner, {'obstacles': outer, 'bodies': body}
     return planner, {'obstacles': 0.0, 'bodies': 0.0}
 

@@ -377,6 +377,10 @@ class LocalPlanner:
 
     # -- validity -----------------------------------------------------------------------
 
+    def collides(self, state: CState) -> bool:
+        """Tell whether a configuration fails one of the five checks of Sec. V-A."""
+        return self.world.collides(state.agents, state.nodes, (state.position, state.rotation))
+
     def violation(self, state: CState, check_phi: bool = True,
                   cos_tilt: float | None = None) -> str:
         """Return why a configuration is not admissible ('' if it is).
@@ -393,7 +397,7 @@ class LocalPlanner:
             return 'tilt'
         if state.nodes[:, 2].min() < self.min_node_height:
             return 'floor'
-        if self.world.collides(state.agents, state.nodes, (state.position, state.rotation)):
+        if self.collides(state):
             return 'collision'
         if check_phi and not fast_phi(state) < self.limits.cond_bound:
             return 'phi'

@@ -582,6 +582,31 @@ def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
     assert small.violation(closer) == 'collision'
 
 
+def test_a_tilted_start_gets_the_margins_that_it_lies_outside_too(oct8):
+    # oct8free with fig4's 4 deg bound: carrier 6 dies 15 mm from agent 5, and the load,
+    # settled on a free rod, tilts 11 deg. The margins were chosen by the first violation,
+    # which is the tilt, so the body kept its widest margin, the start collided with it, and
+    # the levelling refused the start ('the tilted start could not be levelled (collision)':
+    # 8 of fig4's stall requests after a death, session 11). The margins are chosen by the
+    # collisions alone.
+    tight = replace(oct8, limits=replace(oct8.limits, max_tilt=np.deg2rad(4.0)))
+    start = make_planner(tight).space.initial_state(tight.start_pose, np.deg2rad(30.0),
+                                                    free_extension=0.5)
+    assert start.carrying[6]
+    x = start.agents.copy()
+    away = (x[6] - x[5]) / np.linalg.norm(x[6] - x[5])
+    x[6] = x[5] + (2 * oct8.agent_radius + 0.015) * away
+    reduced, _, settled = reduce(tight, [6], x, start.pose())
+    widest = make_planner(reduced, inflation=0.03)
+    assert widest.violation(settled) == 'tilt' and widest.collides(settled)
+    assert widest.level(settled, np.random.default_rng(0)).reason == 'invalid_start'
+    small, margins = replan_planner(tight, reduced, settled)
+    assert margins == {'obstacles': 0.03, 'bodies': 0.0075}
+    assert small.violation(settled) == 'tilt' and not small.collides(settled)
+    assert np.degrees(np.arccos(settled.rotation[2, 2])) > 10.0
+    check_levelling(small, small.level(settled, np.random.default_rng(0)))
+
+
 def test_the_sim_holds_its_clock_from_the_request_until_the_plan_is_out():
     hold = ReplanHold(limit=60.0)
     live = [0, 1, 3, 4, 5, 6, 7]
