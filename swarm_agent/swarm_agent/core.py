@@ -19,8 +19,9 @@ same code. Agent i
   (mode ``'release'``), its command says so (:attr:`last_release`, the command's
   :attr:`~swarm_msgs_py.types.PlanarStep.release`) and the sim lets the load settle on the
   other rods before the move, as the belief did; a belief tilted beyond the bound by the
-  estimates' errors may still take the steps that do not tilt it further
-  (:meth:`swarm_planner.local_planner.LocalPlanner.tilt_bound`).
+  estimates' errors (or with a node below the floor bound, or Phi beyond Phi_0) may still
+  take the steps that make none of them worse
+  (:meth:`swarm_planner.local_planner.LocalPlanner.relaxed_bounds`).
 
 It never sees the truth: the start configuration is the scenario's (known at deployment, as
 Sec. II-A assumes the platform's configuration to be), everything after comes from its own
@@ -36,7 +37,7 @@ from swarm_msgs_py.types import (AgentEstimate, Bearings, Configuration, PlanarS
                                  PositionFix, Scenario, Waypoints)
 from swarm_planner.cprm import make_planner, start_state
 from swarm_planner.cspace import CState, MoveError
-from swarm_planner.local_planner import state_from_configuration
+from swarm_planner.local_planner import RECOVERABLE, state_from_configuration
 
 from .localization.agent import AgentLocalizer
 
@@ -67,10 +68,11 @@ ARRIVAL_STEPS = 2.0
 #: that holds the rod longer the term shortens to that length instead, or the agent stops
 #: short of it (``LocalPlanner.rest_length``; "Session 8").
 SHORTENING_GAIN = 20.0
-#: After this many turns in a row waiting because its belief tilts the load beyond the bound
-#: (the estimates' errors can put it there, and every step would then be refused), an agent
-#: takes the steps that do not tilt it further, or, as a carrier with none toward its
-#: way-point, the step that levels the load most (``LocalPlanner.agent_step(recover=True)``).
+#: After this many turns in a row waiting because its belief lies beyond a bound (the load
+#: tilted beyond it, a node below the floor bound, Phi beyond Phi_0: the estimates' errors can
+#: put it there, and every step would then be refused), an agent takes the steps that make
+#: none of them worse, or, as a carrier with none toward its way-point, the step that levels
+#: the load most (``LocalPlanner.agent_step(recover=True)``).
 RECOVER_AFTER = 3
 #: The gap an agent keeps from the other agents on its belief, as a fraction of the planner's
 #: ``limits.inflation`` (which the plan keeps between agents,
@@ -146,8 +148,8 @@ class AgentCore:
         self.last_mode = ''
         #: Whether the last turn's step lets go of the rod first (its command's ``release``).
         self.last_release = False
-        #: Turns in a row spent waiting on the tilt bound (:data:`RECOVER_AFTER`).
-        self.tilt_waits = 0
+        #: Turns in a row spent waiting on a bound it may recover from (:data:`RECOVER_AFTER`).
+        self.bound_waits = 0
         #: The estimate this agent last shared (its prediction, Eq. 1): what the peers'
         #: beliefs hold of it, so its own arrival test holds the same (:meth:`_arrived`).
         self.shared: AgentEstimate | None = None
@@ -208,9 +210,9 @@ class AgentCore:
         self._count_progress(target)
         origin = self.waypoints[max(self.target - 1, 0)]
         step = self.planner.agent_step(self.belief, self.i, target, self.rng, origin=origin,
-                                       recover=self.tilt_waits >= RECOVER_AFTER)
-        stuck = step.mode == 'wait' and step.reason == 'tilt'
-        self.tilt_waits = self.tilt_waits + 1 if stuck else 0
+                                       recover=self.bound_waits >= RECOVER_AFTER)
+        stuck = step.mode == 'wait' and step.reason in RECOVERABLE
+        self.bound_waits = self.bound_waits + 1 if stuck else 0
         self.last_mode = step.mode
         self.last_release = step.mode == 'release'
         if step.state is not None:

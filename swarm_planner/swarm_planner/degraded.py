@@ -54,7 +54,7 @@ from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, 
 from .cprm import (goal_state, make_planner, PlanResult, REST_FREE_EXTENSION, Roadmap,
                    RoadmapConfig, SamplerConfig)
 from .cspace import CState, MoveError
-from .local_planner import Arc, LocalPlanner, sides
+from .local_planner import Arc, LocalPlanner, RECOVERABLE, sides
 
 #: Height [m] of a dead robot's body, an obstacle from then on: the collision model's agent
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
@@ -341,16 +341,17 @@ def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
                    rng: np.random.Generator, time_limit: float, clock: str = 'wall'
                    ) -> tuple[Arc | None, PlanResult]:
-    """Run Swarm-CPRM from ``start``, levelled first if it tilts beyond the bound.
+    """Run Swarm-CPRM from ``start``, levelled first if it lies beyond a bound.
 
     After a carrier's death the load sinks onto a free rod and tilts (fig4, kill 2@40: six
     of the seven settled starts beyond the 4 deg bound), and a start outside the admissible
-    set is refused by the road map. Such a start is first levelled by the local planner
-    (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt that
-    never raises it, every configuration checked), and the road map plans from where that
-    ends; the checks and the bounds are the road map's own. Its way-points keep every
-    agent's side (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as
-    :func:`held_goal` does for the goal).
+    set is refused by the road map. Such a start (beyond the tilt, the floor or the Phi
+    bound, :data:`~swarm_planner.local_planner.RECOVERABLE`) is first levelled by the local
+    planner (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt
+    that never makes a violated bound worse, every configuration checked), and the road map
+    plans from where that ends; the checks and the bounds are the road map's own. Its
+    way-points keep every agent's side (:class:`~swarm_planner.cprm.SamplerConfig`'s
+    ``sides``, as :func:`held_goal` does for the goal).
 
     Returns
     -------
@@ -361,11 +362,12 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
         (:func:`held_goal`); unsolved with the leg's reason if the leg failed.
     """
     leg = None
-    if planner.violation(start) == 'tilt':
+    if planner.violation(start) in RECOVERABLE:
         leg = planner.level(start, rng)
         if not leg.success:
-            why = planner.violation(start, cos_tilt=planner.tilt_bound(start)) or leg.reason
-            return leg, PlanResult(False, f'the tilted start could not be levelled ({why})')
+            why = (planner.violation(start, bounds=planner.relaxed_bounds(start))
+                   or leg.reason)
+            return leg, PlanResult(False, f'the start could not be levelled ({why})')
     first = start if leg is None else leg.states[-1]
     side = sides(first)
     roadmap = Roadmap(planner, reduced.field, 'crawl',
@@ -401,12 +403,6 @@ def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
 
 def _degrees_tilt(state: CState) -> float:
     return float(np.degrees(np.arccos(np.clip(state.rotation[2, 2], -1.0, 1.0))))
-
-
-def belief_tilt(platform: PlatformSpec, configuration: Configuration) -> float:
-    """Return the load's tilt [rad] in a believed configuration (the fitted pose's normal)."""
-    nz = float(fit_pose(platform, configuration).rotation[2, 2])
-    return float(np.arccos(np.clip(nz, -1.0, 1.0)))
 
 
 class Replanner:

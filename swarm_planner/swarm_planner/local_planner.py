@@ -64,9 +64,10 @@ able to move (``'blocked'``), when the agents stop getting closer (``'stalled'``
 ``max_rounds`` time-steps (``'max_steps'``).
 
 Levelling (:meth:`LocalPlanner.level`): a start tilted beyond the bound (the load settled
-on the agents left after a death) is levelled by a descent of the tilt, one carrier a step
-along d n_z / d x_i, every configuration checked and the tilt never rising; the road map then
-plans from inside the bound.
+on the agents left after a death), or with a node below the floor bound or Phi beyond Phi_0,
+is levelled by a descent of the tilt, one carrier a step along d n_z / d x_i, every
+configuration checked and no violated bound growing; the road map then plans from inside the
+bounds.
 
 The live agent node calls :meth:`LocalPlanner.agent_step`: *agent i's next step toward the
 way-point, given the current configuration*.
@@ -74,7 +75,7 @@ way-point, given the current configuration*.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
@@ -90,6 +91,28 @@ FloatArray = NDArray[np.float64]
 #: Reasons for a refused step or a failed arc.
 REASONS = ('collision', 'tilt', 'phi', 'floor', 'overextended', 'blocked', 'singular',
            'unreachable', 'stalled', 'max_steps', 'branch', 'invalid_start', 'invalid_target')
+#: The bounds that a configuration on estimates may lie beyond and recover from
+#: (:meth:`LocalPlanner.relaxed_bounds`): the tilt, the floor, Phi.
+RECOVERABLE = ('tilt', 'floor', 'phi')
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The bounds of admissibility that a configuration keeps (:meth:`LocalPlanner.violation`).
+
+    Attributes
+    ----------
+    cos_tilt : float
+        n_z, the vertical component of the load's normal, at least this: cos(max_tilt).
+    min_height : float
+        The lowest load node at least this high [m]: an agent's height.
+    cond_bound : float
+        Phi(c) below this: Phi_0.
+    """
+
+    cos_tilt: float
+    min_height: float
+    cond_bound: float
 
 
 @dataclass(frozen=True)
@@ -369,11 +392,14 @@ class LocalPlanner:
         self.cos_max_tilt = math.cos(limits.max_tilt)
         self.symmetric = is_regular_polygon(space.platform)
         self.min_node_height = world.geometry.agent_height
+        #: The admissible set's bounds (a recovering step keeps :meth:`relaxed_bounds`).
+        self.bounds = Bounds(self.cos_max_tilt, self.min_node_height, limits.cond_bound)
         #: Arrival tolerances: agents [m] and the load's pose [m, rad].
         self.arrive_tol = 1e-9
         self.pose_tol = 1e-6
-        #: The tilt bound of the step being planned (None: max_tilt; see :meth:`tilt_bound`).
-        self._cos_tilt: float | None = None
+        #: The bounds of the step being planned (None: :attr:`bounds`; see
+        #: :meth:`relaxed_bounds`).
+        self._bounds: Bounds | None = None
 
     # -- validity -----------------------------------------------------------------------
 
@@ -382,37 +408,44 @@ class LocalPlanner:
         return self.world.collides(state.agents, state.nodes, (state.position, state.rotation))
 
     def violation(self, state: CState, check_phi: bool = True,
-                  cos_tilt: float | None = None) -> str:
+                  bounds: Bounds | None = None) -> str:
         """Return why a configuration is not admissible ('' if it is).
 
         Checks the tilt bound, the nodes' height above the floor (at least an agent's height:
         the forward kinematics also has mirror solutions with the load under the floor, and a
         rod flatter than ~10 deg holds nothing up), the collisions (Sec. V-A) and, unless
         ``check_phi`` is False, Phi(c) < Phi_0; the rod bounds hold by construction.
-        ``cos_tilt`` replaces cos(max_tilt) as the bound on the normal's vertical component
-        (:meth:`tilt_bound`).
+        ``bounds`` replaces :attr:`bounds` (:meth:`relaxed_bounds`).
         """
-        bound = self.cos_max_tilt if cos_tilt is None else cos_tilt
-        if state.rotation[2, 2] < bound - 1e-12:
+        b = self.bounds if bounds is None else bounds
+        if state.rotation[2, 2] < b.cos_tilt - 1e-12:
             return 'tilt'
-        if state.nodes[:, 2].min() < self.min_node_height:
+        if state.nodes[:, 2].min() < b.min_height:
             return 'floor'
         if self.collides(state):
             return 'collision'
-        if check_phi and not fast_phi(state) < self.limits.cond_bound:
+        if check_phi and not fast_phi(state) < b.cond_bound:
             return 'phi'
         return ''
 
-    def tilt_bound(self, state: CState) -> float:
-        """Return the bound on n_z that a recovering step from ``state`` must keep.
+    def relaxed_bounds(self, state: CState) -> Bounds:
+        """Return the bounds that a recovering step from ``state`` must keep.
 
-        cos(max_tilt), unless ``state`` already tilts beyond it (a live belief built on noisy
-        estimates can): then its own n_z, so that a step that does not tilt the load further
-        (a free agent's, or one that levels the load) is admissible and the swarm does not
-        deadlock outside the admissible set (``agent_step(..., recover=True)``).
+        :attr:`bounds`, but where ``state`` lies beyond one of them (a live belief built on
+        noisy estimates can, and so can a re-plan's start, made of one), that one at
+        ``state``'s own value: its n_z, its lowest node's height, its Phi. A step that makes
+        none of them worse (a free agent's, or one that levels the load) is then admissible,
+        and the swarm does not deadlock outside the admissible set
+        (``agent_step(..., recover=True)``, :meth:`level`).
         """
+        b = self.bounds
         nz = float(state.rotation[2, 2])
-        return nz if nz < self.cos_max_tilt - 1e-12 else self.cos_max_tilt
+        low = float(state.nodes[:, 2].min())
+        phi = fast_phi(state)
+        return Bounds(nz if nz < b.cos_tilt - 1e-12 else b.cos_tilt,
+                      low if low < b.min_height else b.min_height,
+                      float(np.nextafter(phi, np.inf)) if not phi < b.cond_bound
+                      else b.cond_bound)
 
     def _try_move(self, state: CState, i: int, delta: FloatArray
                   ) -> tuple[CState | None, str, tuple[int, ...], tuple[int, ...]]:
@@ -424,7 +457,7 @@ class LocalPlanner:
         s = move.state
         # J_C depends on the carriers only: a free agent's move keeps Phi.
         load_moved = bool(state.carrying[i]) or bool(move.grasped) or bool(move.released)
-        why = self.violation(s, check_phi=load_moved, cos_tilt=self._cos_tilt)
+        why = self.violation(s, check_phi=load_moved, bounds=self._bounds)
         if why:
             return None, why, (), ()
         return s, '', move.grasped, move.released
@@ -458,19 +491,20 @@ class LocalPlanner:
             The way-point c^(m) the swarm set out from: with it (and no ``aim``) the agent
             heads for its leashed aim (:func:`leash_aims`), as :meth:`arc` plans it.
         recover : bool
-            ``state`` may tilt beyond the bound (a live belief, after waiting there): admit
-            the steps that do not tilt the load further (:meth:`tilt_bound`), and a carrier
-            that has none toward its way-point levels the load instead (mode ``'level'``,
-            the step of :meth:`level` that raises n_z most): waiting there, the belief stays
-            beyond the bound for good (fig4 without a fault, seed 4: the swarm stalled;
-            with the levelling step it reaches, docs/RESULTS.md, faults, "Session 11").
+            ``state`` may lie beyond a bound (a live belief, after waiting there: tilted, a
+            node too low, Phi too large): admit the steps that make none of them worse
+            (:meth:`relaxed_bounds`), and a carrier that has none toward its way-point
+            levels the load instead (mode ``'level'``, the step of :meth:`level` that raises
+            n_z most): waiting there, the belief stays beyond the bound for good (fig4
+            without a fault, seed 4: the swarm stalled on the tilt; with the levelling step
+            it reaches, docs/RESULTS.md, faults, "Session 11").
         """
-        self._cos_tilt = self.tilt_bound(state) if recover else None
+        self._bounds = self.relaxed_bounds(state) if recover else None
         try:
             step = self._agent_step(state, int(i), target, rng, aim, origin)
         finally:
-            self._cos_tilt = None
-        if recover and step.mode == 'wait' and step.reason == 'tilt' and state.carrying[i]:
+            self._bounds = None
+        if recover and step.mode == 'wait' and step.reason in RECOVERABLE and state.carrying[i]:
             level = self._level_step(state, int(i))
             if level is not None:
                 s2, _, grasped, released = level
@@ -688,8 +722,8 @@ class LocalPlanner:
         turn = _rotation_angle(s2.rotation, state.rotation) * self.space.radius
         if max(shift, turn) > reach * self.eps:
             return None
-        bound = self._cos_tilt
-        if self.violation(s2, cos_tilt=bound):
+        bounds = self._bounds
+        if self.violation(s2, bounds=bounds):
             return None
         n_mid = int(math.ceil(4.0 * max(shift, turn) / self.eps))
         if n_mid > 1:
@@ -698,7 +732,7 @@ class LocalPlanner:
                 R = state.rotation @ _exp(t * w)
                 p = state.position + t * (s2.position - state.position)
                 mid = CState(state.agents, p, R, p + self.space.b @ R.T, mask)
-                if self.violation(mid, check_phi=False, cos_tilt=bound):
+                if self.violation(mid, check_phi=False, bounds=bounds):
                     return None
         return s2
 
@@ -865,11 +899,11 @@ class LocalPlanner:
             d = np.array([c * g[0] - t * g[1], t * g[0] + c * g[1]])
             best = None
             for fraction in self.LEVEL_FRACTIONS:
-                self._cos_tilt = float(s.rotation[2, 2])
+                self._bounds = replace(self.relaxed_bounds(s), cos_tilt=float(s.rotation[2, 2]))
                 try:
                     tried = self._try_move(s, i, fraction * self.eps * d)
                 finally:
-                    self._cos_tilt = None
+                    self._bounds = None
                 if tried[0] is not None and tried[0].rotation[2, 2] > s.rotation[2, 2] and (
                         best is None or tried[0].rotation[2, 2] > best[0].rotation[2, 2]):
                     best = tried
@@ -890,14 +924,18 @@ class LocalPlanner:
         several degrees, past level; fig4 without agent 2, seed 6: 1 cm of one carrier's move
         changed the tilt by ~8 deg, and the gradient led onto the Phi bound), and the step is
         taken only if it raises n_z and the configuration passes every check of
-        :meth:`violation` (collisions, Phi, the floor) with the tilt bound at the current
-        n_z, the rods and the rigidity kept by the constraint model (a free rod pushed to L
-        takes over). So the tilt never increases; the descent stops at ``tilt``.
+        :meth:`violation` (collisions, Phi, the floor) with the bounds relaxed to the current
+        configuration (:meth:`relaxed_bounds`: the tilt bound at its n_z, and a node below
+        the floor bound or a Phi beyond Phi_0 no worse than it is), the rods and the
+        rigidity kept by the constraint model (a free rod pushed to L takes over). So the
+        tilt never increases, nor does a violation of the other two; the descent stops at
+        ``tilt`` once every bound holds.
 
         Parameters
         ----------
         start : CState
-            Any configuration on G (it may tilt beyond the bound; nothing else may fail).
+            Any configuration on G that does not collide (it may lie beyond the tilt, floor
+            and Phi bounds, as a re-plan's start made of a belief can).
         rng : numpy.random.Generator
             The carriers' order in each time-step.
         tilt : float, optional
@@ -911,9 +949,9 @@ class LocalPlanner:
         Arc
             Successful when it ends admissible (:meth:`violation`) with the tilt at most
             ``tilt``; else ``'blocked'`` (no carrier can raise n_z), ``'max_steps'`` or, for a
-            start that fails another check than the tilt, ``'invalid_start'``.
+            start that collides, ``'invalid_start'``.
         """
-        if self.violation(start, cos_tilt=self.tilt_bound(start)):
+        if self.violation(start, bounds=self.relaxed_bounds(start)):
             return Arc(False, 'invalid_start', [start])
         cos_goal = math.cos(0.5 * self.limits.max_tilt if tilt is None else float(tilt))
         limit = self.limits.max_steps if max_rounds is None else int(max_rounds)

@@ -120,7 +120,7 @@ def test_a_recovering_carrier_that_would_wait_on_the_tilt_levels_the_load() -> N
         assert step.state.rotation[2, 2] > tilted.rotation[2, 2]
         assert 0.0 < np.linalg.norm(step.delta) <= scenario.limits.step + 1e-12
         np.testing.assert_allclose(step.state.agents[j], tilted.agents[j] + step.delta)
-        assert planner.violation(step.state, cos_tilt=tilted.rotation[2, 2]) == ''
+        assert planner.violation(step.state, bounds=planner.relaxed_bounds(tilted)) == ''
     assert levelled >= 1
 
 

@@ -18,7 +18,7 @@ from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractErro
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
 from swarm_planner.cprm import (goal_state, make_planner, REST_FREE_EXTENSION, Roadmap,
                                 RoadmapConfig, SamplerConfig, start_state, verify_path)
-from swarm_planner.degraded import (belief_tilt, DEAD_BODY_HEIGHT, DegradedError, fit_pose,
+from swarm_planner.degraded import (DEAD_BODY_HEIGHT, DegradedError, fit_pose,
                                     held_goal, level_and_plan,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
@@ -341,11 +341,19 @@ def tilted_request(scenario, requester, degrees):
     return ReplanRequest(requester, (3,), s.configuration())   # rod 3 is free in both
 
 
+def unsettled_request(scenario, requester):
+    """A request whose belief holds agent 0 20 cm out, its rod beyond L + dL: no settle."""
+    c = tilted_request(scenario, requester, 2.0).configuration
+    x = c.agents.copy()
+    out = x[0] - scenario.start_pose.position[:2]
+    x[0] += 0.2 * out / np.linalg.norm(out)
+    return ReplanRequest(requester, (3,), Configuration(x, c.nodes))
+
+
 @pytest.mark.parametrize('order', ['arrival', 'tilt'])
 def test_a_failed_request_is_not_final_the_next_one_is_planned(oct8, order):
-    bad = tilted_request(oct8, 0, 14.0)     # beyond oct8free's 12 deg bound
+    bad = unsettled_request(oct8, 0)
     good = tilted_request(oct8, 5, 2.0)
-    assert belief_tilt(oct8.platform, bad.configuration) > np.deg2rad(12.0)
     replanner = Replanner(oct8, seed=0, time_limit=30.0, order=order)
     replanner.request(bad)
     replanner.request(good)
@@ -354,9 +362,8 @@ def test_a_failed_request_is_not_final_the_next_one_is_planned(oct8, order):
     statuses = [(record['requester'], record['status']) for record, _, _ in done]
     if order == 'arrival':
         assert statuses == [(0, 'failed'), (5, 'published')]
-        # Beyond the bound it is levelled first; this one's load also hits an agent.
-        assert 'could not be levelled (collision)' in done[0][0]['error']
-    else:                                   # the least tilted belief first
+        assert 'the load cannot settle' in done[0][0]['error']
+    else:                                   # a start that cannot settle ranks last
         assert statuses == [(5, 'published')]
     record, live, waypoints = done[-1]
     assert live == (0, 1, 2, 4, 5, 6, 7) and waypoints.n_agents == 7
@@ -432,7 +439,8 @@ def check_levelling(planner, leg):
     for a, b in zip(states[:-1], states[1:]):
         moved = np.linalg.norm(b.agents - a.agents, axis=1)
         assert np.count_nonzero(moved > 1e-12) == 1 and moved.max() <= planner.eps + 1e-12
-        assert planner.violation(b, cos_tilt=a.rotation[2, 2]) == ''
+        assert planner.violation(b, bounds=replace(planner.relaxed_bounds(a),
+                                                   cos_tilt=a.rotation[2, 2])) == ''
     v = verify_path(planner, states)
     assert v['carriers_not_six'] == 0 and v['free_rod_violations'] == 0
     assert v['rod_error_m'] < 1e-6 and v['rigidity_error_m'] < 1e-6
@@ -538,6 +546,31 @@ def test_every_belief_of_a_dead_carrier_settles_on_a_rod_that_takes_over():
         assert small.violation(start) == '', request.requester
         tilts.append(np.degrees(np.arccos(start.rotation[2, 2])))
     assert len(tilts) == 7 and tilts[0] == min(tilts) and max(tilts) < 4.0
+
+
+def test_a_start_with_a_node_below_the_floor_bound_is_levelled_too(oct8):
+    # A belief tilted 14 deg with its lowest node 40 mm up, below an agent's height (the
+    # floor bound): the levelling refused it ('the tilted start could not be levelled
+    # (floor)', 7 of fig4's stall requests after a death, session 11). A step may now keep
+    # a node below the bound if it lowers none (the tilt's rule): the descent lifts the load
+    # out of both.
+    tight = replace(oct8, limits=replace(oct8.limits, max_tilt=np.deg2rad(4.0)))
+    planner = make_planner(tight)
+    p = tight.start_pose.position.copy()
+    p[2] = 0.1
+    start = planner.space.initial_state(LoadPose.from_euler(p, 0.0, np.deg2rad(14.0), 0.0),
+                                        np.deg2rad(30.0), free_extension=0.5)
+    low = start.nodes[:, 2].min()
+    assert 0.03 < low < planner.min_node_height
+    tilt_only = replace(planner.relaxed_bounds(start), min_height=planner.min_node_height)
+    assert planner.violation(start, bounds=tilt_only) == 'floor'
+    assert planner.violation(start, bounds=planner.relaxed_bounds(start)) == ''
+    leg = planner.level(start, np.random.default_rng(0))
+    check_levelling(planner, leg)
+    lows = np.array([s.nodes[:, 2].min() for s in leg.states])
+    out = int(np.argmax(lows >= planner.min_node_height))     # the first state above it
+    assert out > 0 and np.all(np.diff(lows[:out + 1]) >= 0.0)  # no lower while below it
+    assert planner.violation(leg.states[-1]) == ''
 
 
 def test_the_settled_starts_are_levelled_also_along_the_phi_bound():
