@@ -36,7 +36,8 @@ take turns run by run; each run records the machine's load average when it ended
   ``--replan-cache DIR`` keeps each search's outcome in DIR, keyed by its start and seed, and
   takes it from there when the same search comes again: two versions of the execution (the
   agents' steps after a death) are then compared on the same re-plans, and a re-run costs no
-  search. The cache knows nothing of the planner's code: give a change to the planner a fresh
+  search. The key holds the search's inputs (the start, its seed, budget and margins), but
+  the cache knows nothing of the planner's code: give a change to the planner a fresh
   directory.
 
 A machine loaded by other work slows every run (the deadlines are wall clock: a loaded
@@ -281,7 +282,8 @@ def cached_replanner(cache: Path):
     class CachedReplanner(Replanner):
         def search(self, planner, reduced, start, seed, record):
             key = hashlib.sha256(repr((self.scenario.name, reduced.n_agents, seed,
-                                       self.time_limit, self.clock)).encode()
+                                       self.time_limit, self.clock,
+                                       record.get('margins'))).encode()
                                  + np.ascontiguousarray(start.c).tobytes()
                                  + np.asarray(start.carrying).tobytes()).hexdigest()[:24]
             path = cache / f'{key}.pkl'
