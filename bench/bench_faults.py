@@ -38,7 +38,11 @@ take turns run by run; each run records the machine's load average when it ended
   agents' steps after a death) are then compared on the same re-plans, and a re-run costs no
   search. The key holds the search's inputs (the start, its seed, budget and margins), but
   the cache knows nothing of the planner's code: give a change to the planner a fresh
-  directory.
+  directory. Nor does it know the road map that a set's attempts share
+  (:meth:`~swarm_planner.degraded.Replanner.search`): an attempt taken from it leaves the
+  shared map as it was, so an attempt searched after it starts from less than it would
+  without the cache. The figures of docs/RESULTS.md since session 12 were measured without
+  one.
 
 A machine loaded by other work slows every run (the deadlines are wall clock: a loaded
 machine may turn a slow message into a lost one); the figures in docs/RESULTS.md say where
@@ -331,7 +335,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
                                                         'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
-                                                        'retired', 'error', 'cached')
+                                                        'retired', 'error', 'cached',
+                                                        'kept_vertices')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'stall_requests': sum(e['event'] == 'stalled' for e in run.events),

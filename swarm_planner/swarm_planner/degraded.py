@@ -338,9 +338,23 @@ def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
     return planner, {'obstacles': 0.0, 'bodies': 0.0}
 
 
+def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time_limit: float,
+                   clock: str = 'wall') -> Roadmap:
+    """Return an empty road map for a re-plan from ``start``: its way-points keep the sides.
+
+    Every agent stands on the side of its node's rod that it stands on in ``start``
+    (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as :func:`held_goal` does for
+    the goal); ``time_limit`` [s of ``clock``] is each query's budget.
+    """
+    side = sides(start)
+    return Roadmap(planner, reduced.field, 'crawl',
+                   SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side))),
+                   RoadmapConfig(time_limit=time_limit, clock=clock))
+
+
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
-                   rng: np.random.Generator, time_limit: float, clock: str = 'wall'
-                   ) -> tuple[Arc | None, PlanResult]:
+                   rng: np.random.Generator, time_limit: float, clock: str = 'wall',
+                   roadmap: Roadmap | None = None) -> tuple[Arc | None, PlanResult]:
     """Run Swarm-CPRM from ``start``, levelled first if it lies beyond a bound.
 
     After a carrier's death the load sinks onto a free rod and tilts (fig4, kill 2@40: six
@@ -350,8 +364,9 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     planner (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt
     that never makes a violated bound worse, every configuration checked), and the road map
     plans from where that ends; the checks and the bounds are the road map's own. Its
-    way-points keep every agent's side (:class:`~swarm_planner.cprm.SamplerConfig`'s
-    ``sides``, as :func:`held_goal` does for the goal).
+    way-points keep every agent's side (:func:`replan_roadmap`). ``roadmap``, if given (one
+    of ``planner``'s, kept from an earlier query of the same swarm), is searched and grown
+    instead of a new one, unless its sides are not the start's.
 
     Returns
     -------
@@ -369,21 +384,22 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
                    or leg.reason)
             return leg, PlanResult(False, f'the start could not be levelled ({why})')
     first = start if leg is None else leg.states[-1]
-    side = sides(first)
-    roadmap = Roadmap(planner, reduced.field, 'crawl',
-                      SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side))),
-                      RoadmapConfig(time_limit=time_limit, clock=clock))
-    return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng)
+    fresh = replan_roadmap(planner, reduced, first, time_limit, clock)
+    if roadmap is None or roadmap.planner is not planner or roadmap.sampler != fresh.sampler:
+        roadmap = fresh
+    return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng, time_limit)
 
 
 def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
-           time_limit: float, clock: str = 'wall', info: dict | None = None) -> Waypoints:
+           time_limit: float, clock: str = 'wall', info: dict | None = None,
+           roadmap: Roadmap | None = None) -> Waypoints:
     """Run Swarm-CPRM for the reduced swarm from ``start`` to the scenario's goal.
 
     ``clock`` is what ``time_limit`` [s] counts (:class:`~swarm_planner.cprm.RoadmapConfig`).
-    A start beyond the tilt bound is levelled first (:func:`level_and_plan`); the plan's
-    first way-point is ``start`` either way (where the agents stand). ``info``, if given,
-    gets ``levelled``: the leg's tilt before and after [deg] and its agent steps.
+    A start beyond a bound is levelled first (:func:`level_and_plan`, which searches
+    ``roadmap`` if given); the plan's first way-point is ``start`` either way (where the
+    agents stand). ``info``, if given, gets ``levelled``: the leg's tilt before and after
+    [deg] and its agent steps.
 
     Raises
     ------
@@ -391,7 +407,7 @@ def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
         No plan was found within ``time_limit`` [s].
     """
     leg, result = level_and_plan(planner, reduced, start, np.random.default_rng(seed),
-                                 time_limit, clock)
+                                 time_limit, clock, roadmap)
     if info is not None and leg is not None:
         info['levelled'] = {'from_deg': _degrees_tilt(leg.states[0]),
                             'to_deg': _degrees_tilt(leg.states[-1]), 'moves': leg.moves}
@@ -463,6 +479,9 @@ class Replanner:
         self.clock = clock
         #: One entry per attempt: dead, requester, status, planning_s, ...
         self.attempts: list[dict] = []
+        #: The road map of each reduced swarm (by its scenario's name) with its margins,
+        #: kept across the attempts (:meth:`search`).
+        self._roadmaps: dict[str, tuple[dict[str, float], Roadmap]] = {}
         self._untried: dict[RequestKey, list[ReplanRequest]] = {}
         self._solved: set[RequestKey] = set()
         self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
@@ -587,8 +606,31 @@ class Replanner:
 
     def search(self, planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
                record: dict) -> Waypoints:
-        """Plan one attempt's start with Swarm-CPRM (:func:`replan`), its notes in ``record``."""
-        return replan(planner, reduced, start, seed, self.time_limit, self.clock, info=record)
+        """Plan one attempt's start with Swarm-CPRM (:func:`replan`), its notes in ``record``.
+
+        The road map is kept across the attempts for the same agents (a death's requests,
+        and the stall requests of the same swarm): each belief is the same swarm standing in
+        the same place to a few millimetres, so the way-points and arcs that one attempt
+        found serve the next, which adds its own start and goal and grows the map on by its
+        own budget. The kept map is searched with its own planner (its margins, and the dead
+        bodies where the first belief put them) when the attempt's margins are the same and
+        its start does not collide there; else the attempt starts a new one, which is kept
+        from then on. ``record`` gets ``kept_vertices``: the way-points that the attempt
+        started with. (Before, every attempt searched from nothing: fig4, kill 2@40, seed 3,
+        all seven 120 s attempts ran out of time, where one search solved in 426 s,
+        docs/RESULTS.md, faults.)
+        """
+        margins = record.get('margins')
+        kept = self._roadmaps.get(reduced.name)
+        if kept is not None and kept[0] == margins and not kept[1].planner.collides(start):
+            roadmap = kept[1]
+            planner = roadmap.planner
+        else:
+            roadmap = replan_roadmap(planner, reduced, start, self.time_limit, self.clock)
+            self._roadmaps[reduced.name] = (margins, roadmap)
+        record['kept_vertices'] = len(roadmap.vertices)
+        return replan(planner, reduced, start, seed, self.time_limit, self.clock, info=record,
+                      roadmap=roadmap)
 
     def exhausted(self, dead: Iterable[int], stalled: bool = False) -> bool:
         """Tell whether the set ``dead`` will get no plan: no request of it is left to try.

@@ -615,6 +615,25 @@ def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
     assert small.violation(closer) == 'collision'
 
 
+def test_the_attempts_for_the_same_agents_search_one_road_map(oct8):
+    # Two beliefs of the swarm after agent 3's death, each planned on a budget too short to
+    # solve: the second attempt goes on with the way-points and arcs of the first (fig4,
+    # kill 2@40, seed 3: seven attempts of 120 s from nothing each failed, where one search
+    # solved in 426 s).
+    replanner = Replanner(oct8, seed=0, time_limit=0.5, order='arrival')
+    replanner.request(tilted_request(oct8, 0, 2.0))
+    first, _, _ = replanner.attempt(replanner.next_request())
+    (margins, roadmap), = replanner._roadmaps.values()
+    vertices, arcs = len(roadmap.vertices), set(roadmap.arcs)
+    assert first['status'] == 'failed' and first['kept_vertices'] == 0 and arcs
+    replanner.request(tilted_request(oct8, 5, 2.5))
+    second, _, _ = replanner.attempt(replanner.next_request())
+    assert second['status'] == 'failed' and second['margins'] == margins
+    assert second['kept_vertices'] == vertices
+    assert arcs < set(roadmap.arcs) and len(roadmap.vertices) > vertices
+    assert list(replanner._roadmaps.values()) == [(margins, roadmap)]
+
+
 def test_a_tilted_start_gets_the_margins_that_it_lies_outside_too(oct8):
     # oct8free with fig4's 4 deg bound: carrier 6 dies 15 mm from agent 5, and the load,
     # settled on a free rod, tilts 11 deg. The margins were chosen by the first violation,
