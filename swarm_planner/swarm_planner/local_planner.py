@@ -894,12 +894,13 @@ class LocalPlanner:
         if norm < 1e-12:
             return None
         g = g / norm
+        bounds = replace(self.relaxed_bounds(s), cos_tilt=float(s.rotation[2, 2]))
         for turn in self.LEVEL_TURNS:
             c, t = math.cos(turn), math.sin(turn)
             d = np.array([c * g[0] - t * g[1], t * g[0] + c * g[1]])
             best = None
             for fraction in self.LEVEL_FRACTIONS:
-                self._bounds = replace(self.relaxed_bounds(s), cos_tilt=float(s.rotation[2, 2]))
+                self._bounds = bounds
                 try:
                     tried = self._try_move(s, i, fraction * self.eps * d)
                 finally:

@@ -9,6 +9,7 @@ import pytest
 
 from swarm_agent.core import AgentCore, ESTIMATORS
 from swarm_msgs_py.scenario import load_scenario
+from swarm_msgs_py.types import LoadPose
 from swarm_planner.planner_node import plan_waypoints
 from swarm_sim.inprocess import run_inprocess
 from swarm_sim.localization_study import DIVERGED
@@ -103,6 +104,29 @@ def test_a_belief_tilted_beyond_the_bound_takes_the_steps_that_do_not_tilt_it_fu
     moved = planner.agent_step(tilted, free, goal, recover=True)
     assert moved.mode == 'advance'
     assert planner.agent_step(tilted, free, goal).mode == 'wait'    # the bound is back
+
+
+def test_a_belief_below_the_floor_bound_takes_the_steps_that_lower_no_node() -> None:
+    """A belief with its nodes 45 mm up (an agent's height is 50): the free agents step."""
+    from swarm_planner.cprm import make_planner
+    scenario = load_scenario(DATA / 'oct8free.yaml')
+    planner = make_planner(scenario)
+    p = scenario.start_pose.position.copy()
+    p[2] = 0.045
+    low = planner.space.initial_state(LoadPose(p, np.eye(3)), np.deg2rad(30.0),
+                                      free_extension=0.5)
+    assert planner.violation(low) == 'floor'
+    goal = planner.space.state(low.agents + [0.01, 0.0], low.pose(), low.carriers)
+    free = np.flatnonzero(~low.carrying)
+    for j in range(scenario.n_agents):
+        waits = planner.agent_step(low, j, goal)
+        assert waits.mode == 'wait' and waits.reason == 'floor'
+        step = planner.agent_step(low, j, goal, recover=True)
+        if j in free:
+            assert step.mode == 'advance'
+        if step.state is not None:
+            assert step.state.nodes[:, 2].min() >= low.nodes[:, 2].min() - 1e-12
+            assert planner.violation(step.state, bounds=planner.relaxed_bounds(low)) == ''
 
 
 def test_a_recovering_carrier_that_would_wait_on_the_tilt_levels_the_load() -> None:
