@@ -10,7 +10,7 @@
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
         --seeds 0-9 [--kill 2@40 ...] [--max-steps N] \
-        [--spare-policy keep|retire|retire_on_stall] [--replan-cache DIR] [--json OUT]
+        [--spare-policy keep|retire|retire_on_stall] [--replan-time-limit S] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -33,16 +33,9 @@ take turns run by run; each run records the machine's load average when it ended
   (a death is noticed at the next step, a re-plan arrives at once), one process; its
   outcome is bit for bit reproducible, but for a re-plan whose search runs to its budget of
   CPU time (the road map it reaches by then depends on the machine's speed).
-  ``--replan-cache DIR`` keeps each search's outcome in DIR, keyed by its start and seed, and
-  takes it from there when the same search comes again: two versions of the execution (the
-  agents' steps after a death) are then compared on the same re-plans, and a re-run costs no
-  search. The key holds the search's inputs (the start, its seed, budget and margins), but
-  the cache knows nothing of the planner's code: give a change to the planner a fresh
-  directory. Nor does it know the road map that a set's attempts share
-  (:meth:`~swarm_planner.degraded.Replanner.search`): an attempt taken from it leaves the
-  shared map as it was, so an attempt searched after it starts from less than it would
-  without the cache. The figures of docs/RESULTS.md since session 12 were measured without
-  one.
+  ``--replan-time-limit`` sets the re-plan searches' budget [s of CPU] (default the planner
+  node's, :data:`~swarm_planner.degraded.REPLAN_TIME_LIMIT`): the same budget does less work
+  on a slower machine (docs/RESULTS.md, faults, "Session 12").
 
 A machine loaded by other work slows every run (the deadlines are wall clock: a loaded
 machine may turn a slow message into a lost one); the figures in docs/RESULTS.md say where
@@ -66,7 +59,7 @@ import numpy as np
 from swarm_msgs_py import convert, topics
 from swarm_msgs_py.bag import BagReader
 from swarm_msgs_py.types import STEP_PERIOD_NS
-from swarm_planner.degraded import SPARE_POLICIES, SPARE_POLICY
+from swarm_planner.degraded import REPLAN_TIME_LIMIT, SPARE_POLICIES, SPARE_POLICY
 from swarm_sim import scenarios
 from swarm_sim.run_report import read_trace
 
@@ -275,55 +268,18 @@ def repeat(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                               for r in runs}) == 1}
 
 
-def cached_replanner(cache: Path):
-    """Return a :class:`~swarm_planner.degraded.Replanner` whose searches are kept in cache."""
-    import hashlib
-    import pickle
-
-    from swarm_planner.cspace import MoveError
-    from swarm_planner.degraded import DegradedError, Replanner
-
-    class CachedReplanner(Replanner):
-        def search(self, planner, reduced, start, seed, record):
-            key = hashlib.sha256(repr((self.scenario.name, reduced.n_agents, seed,
-                                       self.time_limit, self.clock,
-                                       record.get('margins'))).encode()
-                                 + np.ascontiguousarray(start.c).tobytes()
-                                 + np.asarray(start.carrying).tobytes()).hexdigest()[:24]
-            path = cache / f'{key}.pkl'
-            if path.exists():
-                outcome, notes = pickle.loads(path.read_bytes())
-                record.update(notes, cached=True)
-            else:
-                notes: dict = {}
-                try:
-                    outcome = super().search(planner, reduced, start, seed, notes)
-                except (DegradedError, MoveError, RuntimeError) as err:
-                    outcome = str(err)            # the attempt records only the message
-                record.update(notes)
-                cache.mkdir(parents=True, exist_ok=True)
-                part = path.with_suffix(f'.{os.getpid()}.part')   # whole or not at all
-                part.write_bytes(pickle.dumps((outcome, notes)))
-                part.replace(path)
-            if isinstance(outcome, str):
-                raise RuntimeError(outcome)
-            return outcome
-
-    return CachedReplanner
-
-
 def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Run each seed in-process, with the kills if any."""
-    from swarm_planner.degraded import Replanner as Plain
+    from swarm_planner.degraded import Replanner
     from swarm_planner.planner_node import load_plan_file
     from swarm_sim.inprocess import run_inprocess
-    Replanner = Plain if args.replan_cache is None else cached_replanner(args.replan_cache)
     scenario = scenarios.load(args.scenario_path)
     plan = load_plan_file(args.plan, scenario.n_agents)
     kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
     runs = []
     for seed in seeds_from(args.seeds):
-        replanner = Replanner(scenario, seed, spare_policy=args.spare_policy)
+        replanner = Replanner(scenario, seed, time_limit=args.replan_time_limit,
+                              spare_policy=args.spare_policy)
         run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
                             replanner=replanner)
         s = run.summary
@@ -335,8 +291,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
                                                         'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
-                                                        'retired', 'error', 'cached',
-                                                        'kept_vertices')
+                                                        'retired', 'error', 'resumed',
+                                                        'vertices')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'stall_requests': sum(e['event'] == 'stalled' for e in run.events),
@@ -345,7 +301,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
         print(json.dumps(runs[-1], default=int), flush=True)
     reached = [r for r in runs if r['reached']]
     return {'kills': args.kill or [], 'spare_policy': args.spare_policy,
-            'replan_cache': None if args.replan_cache is None else str(args.replan_cache),
+            'replan_time_limit': args.replan_time_limit,
             'runs': runs,
             'reached': len(reached), 'of': len(runs),
             'steps_when_reached': [r['steps'] for r in reached],
@@ -375,8 +331,8 @@ def main() -> None:
             p.add_argument('--spare-policy', choices=SPARE_POLICIES, default=SPARE_POLICY,
                            help='what a re-plan does with the spare agents (live runs: '
                            'run_scenario --spare-policy, after --extra)')
-            p.add_argument('--replan-cache', type=Path, default=None, metavar='DIR',
-                           help='keep each re-plan search in DIR and reuse it (see above)')
+            p.add_argument('--replan-time-limit', type=float, default=REPLAN_TIME_LIMIT,
+                           metavar='S', help='each re-plan search\'s budget [s of CPU]')
         else:
             p.add_argument('--seed', type=int, default=0)
         if name == 'silence':

@@ -248,6 +248,8 @@ class Roadmap:
         self.arcs: dict[tuple[int, int], Arc] = {}
         self.arcs_tried = 0
         self._progress: Callable[[int, int], None] | None = None
+        #: The last query's (c_0, c_f) vertex indices (:meth:`plan`; :meth:`resume`).
+        self.query: tuple[int, int] | None = None
 
     # -- vertices -----------------------------------------------------------------------
 
@@ -419,18 +421,35 @@ class Roadmap:
             Called as ``progress(vertices, arcs_tried)`` after every arc.
         """
         t0, c0 = time.perf_counter(), time.process_time()
-        self._progress = progress
-        clock = self._clock()
-        k0 = clock()
-        budget = self.config.time_limit if time_limit is None else float(time_limit)
-        tried0 = self.arcs_tried
         for s, name in ((start, 'start'), (goal, 'goal')):
             why = self.planner.violation(s)
             if why:
                 return PlanResult(False, f'{name} configuration not admissible ({why})',
                                   planning_s=time.perf_counter() - t0,
                                   cpu_s=time.process_time() - c0)
-        ia, ib = self.add_vertex(start), self.add_vertex(goal)
+        self.query = (self.add_vertex(start), self.add_vertex(goal))
+        return self._search(*self.query, rng, time_limit, progress)
+
+    def resume(self, rng: np.random.Generator, time_limit: float | None = None,
+               progress: Callable[[int, int], None] | None = None) -> PlanResult:
+        """Go on with the last query (:meth:`plan`) for another budget, where it stopped.
+
+        Its way-points, arcs and failed arcs are all kept: the same search as one with the
+        two budgets together, but for where the lazy search's candidate path was cut off.
+        """
+        if self.query is None:
+            raise ValueError('resume: no query was planned on this road map')
+        return self._search(*self.query, rng, time_limit, progress)
+
+    def _search(self, ia: int, ib: int, rng: np.random.Generator, time_limit: float | None,
+                progress: Callable[[int, int], None] | None) -> PlanResult:
+        """Search from vertex ``ia`` to ``ib``, growing the road map (:meth:`plan`)."""
+        t0, c0 = time.perf_counter(), time.process_time()
+        self._progress = progress
+        clock = self._clock()
+        k0 = clock()
+        budget = self.config.time_limit if time_limit is None else float(time_limit)
+        tried0 = self.arcs_tried
 
         def result(solved: bool, reason: str, path_idx: list[int] | None = None
                    ) -> PlanResult:

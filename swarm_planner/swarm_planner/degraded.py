@@ -364,9 +364,10 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     planner (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt
     that never makes a violated bound worse, every configuration checked), and the road map
     plans from where that ends; the checks and the bounds are the road map's own. Its
-    way-points keep every agent's side (:func:`replan_roadmap`). ``roadmap``, if given (one
-    of ``planner``'s, kept from an earlier query of the same swarm), is searched and grown
-    instead of a new one, unless its sides are not the start's.
+    way-points keep every agent's side (:func:`replan_roadmap`). ``roadmap``, if given (an
+    empty one of ``planner``'s, made by :func:`replan_roadmap`), is the one searched, unless
+    its sides are not the levelled start's; its :attr:`~swarm_planner.cprm.Roadmap.query`
+    tells whether it was.
 
     Returns
     -------
@@ -390,31 +391,62 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng, time_limit)
 
 
-def replan(planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
-           time_limit: float, clock: str = 'wall', info: dict | None = None,
-           roadmap: Roadmap | None = None) -> Waypoints:
-    """Run Swarm-CPRM for the reduced swarm from ``start`` to the scenario's goal.
+@dataclass
+class Search:
+    """One re-plan's search from one belief's start, kept where its budget ran out.
 
-    ``clock`` is what ``time_limit`` [s] counts (:class:`~swarm_planner.cprm.RoadmapConfig`).
-    A start beyond a bound is levelled first (:func:`level_and_plan`, which searches
-    ``roadmap`` if given); the plan's first way-point is ``start`` either way (where the
-    agents stand). ``info``, if given, gets ``levelled``: the leg's tilt before and after
-    [deg] and its agent steps.
-
-    Raises
-    ------
-    RuntimeError
-        No plan was found within ``time_limit`` [s].
+    Attributes
+    ----------
+    requester : int
+        The agent whose belief gave ``start``.
+    margins : dict
+        The search's margins (:func:`replan_planner`).
+    start : CState
+        Where the agents stand: the plan's first way-point.
+    leg : Arc or None
+        The levelling leg (:func:`level_and_plan`), None if the start was admissible.
+    roadmap : Roadmap or None
+        The road map searched (None: the search failed before it, levelling).
+    rng : numpy.random.Generator
+        The search's randomness, where it stopped.
+    result : PlanResult
+        The road map's outcome so far.
     """
-    leg, result = level_and_plan(planner, reduced, start, np.random.default_rng(seed),
-                                 time_limit, clock, roadmap)
-    if info is not None and leg is not None:
-        info['levelled'] = {'from_deg': _degrees_tilt(leg.states[0]),
-                            'to_deg': _degrees_tilt(leg.states[-1]), 'moves': leg.moves}
-    if not result.solved:
-        raise RuntimeError(f'Swarm-CPRM found no plan for {reduced.name}: {result.reason}')
-    states = ([] if leg is None else [start]) + list(result.waypoints)
-    return Waypoints(tuple(s.configuration() for s in states))
+
+    requester: int
+    margins: dict
+    start: CState
+    leg: Arc | None
+    roadmap: Roadmap | None
+    rng: np.random.Generator
+    result: PlanResult
+
+    @property
+    def resumable(self) -> bool:
+        """Tell whether the search ran out of its budget on a road map it can go on with."""
+        return (not self.result.solved and self.roadmap is not None
+                and self.roadmap.query is not None
+                and self.result.reason.startswith('time limit'))
+
+    def waypoints(self, name: str, info: dict | None = None) -> Waypoints:
+        """Return the plan: ``start``, then the road map's way-points (from the leg's end).
+
+        ``info``, if given, gets ``levelled``: the leg's tilt before and after [deg] and its
+        agent steps.
+
+        Raises
+        ------
+        RuntimeError
+            The search found no plan (``name``: the reduced swarm's, for the message).
+        """
+        leg = self.leg
+        if info is not None and leg is not None:
+            info['levelled'] = {'from_deg': _degrees_tilt(leg.states[0]),
+                                'to_deg': _degrees_tilt(leg.states[-1]), 'moves': leg.moves}
+        if not self.result.solved:
+            raise RuntimeError(f'Swarm-CPRM found no plan for {name}: {self.result.reason}')
+        states = ([] if leg is None else [self.start]) + list(self.result.waypoints)
+        return Waypoints(tuple(s.configuration() for s in states))
 
 
 def _degrees_tilt(state: CState) -> float:
@@ -479,9 +511,9 @@ class Replanner:
         self.clock = clock
         #: One entry per attempt: dead, requester, status, planning_s, ...
         self.attempts: list[dict] = []
-        #: The road map of each reduced swarm (by its scenario's name) with its margins,
-        #: kept across the attempts (:meth:`search`).
-        self._roadmaps: dict[str, tuple[dict[str, float], Roadmap]] = {}
+        #: The search that ran out of its budget, by reduced swarm (its scenario's name) and
+        #: whether it is a stall's: the set's next attempt goes on with it (:meth:`search`).
+        self._timed_out: dict[tuple[str, bool], Search] = {}
         self._untried: dict[RequestKey, list[ReplanRequest]] = {}
         self._solved: set[RequestKey] = set()
         self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
@@ -606,31 +638,40 @@ class Replanner:
 
     def search(self, planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
                record: dict) -> Waypoints:
-        """Plan one attempt's start with Swarm-CPRM (:func:`replan`), its notes in ``record``.
+        """Plan one attempt with Swarm-CPRM, its notes in ``record``; return the plan.
 
-        The road map is kept across the attempts for the same agents (a death's requests,
-        and the stall requests of the same swarm): each belief is the same swarm standing in
-        the same place to a few millimetres, so the way-points and arcs that one attempt
-        found serve the next, which adds its own start and goal and grows the map on by its
-        own budget. The kept map is searched with its own planner (its margins, and the dead
-        bodies where the first belief put them) when the attempt's margins are the same and
-        its start does not collide there; else the attempt starts a new one, which is kept
-        from then on. ``record`` gets ``kept_vertices``: the way-points that the attempt
-        started with. (Before, every attempt searched from nothing: fig4, kill 2@40, seed 3,
-        all seven 120 s attempts ran out of time, where one search solved in 426 s,
-        docs/RESULTS.md, faults.)
+        A start beyond a bound is levelled first (:func:`level_and_plan`). Where the set's
+        previous attempt ran out of its budget, this one goes on with that search (its
+        belief, road map and randomness: :meth:`~swarm_planner.cprm.Roadmap.resume`) for
+        another budget, instead of planning its own belief from nothing: the beliefs are
+        the same swarm standing in the same place to a few millimetres, and what a search
+        lacks is time (fig4, kill 2@40, seed 3: all seven 120 s attempts ran out of time,
+        where one search solves in 426 s; seed 0: its first in 181 s, docs/RESULTS.md,
+        faults). ``record`` gets ``resumed``: the requester whose search went on (absent
+        for a search of its own), and ``vertices``: the road map's size when it ended.
+
+        Raises
+        ------
+        RuntimeError
+            No plan was found within the budget [s] (:attr:`time_limit` of :attr:`clock`).
         """
-        margins = record.get('margins')
-        kept = self._roadmaps.get(reduced.name)
-        if kept is not None and kept[0] == margins and not kept[1].planner.collides(start):
-            roadmap = kept[1]
-            planner = roadmap.planner
+        key = (reduced.name, bool(record.get('stalled')))
+        last = self._timed_out.pop(key, None)
+        if last is not None and last.margins == record.get('margins'):
+            last.result = last.roadmap.resume(last.rng, self.time_limit)
+            record['resumed'] = last.requester
+            search = last
         else:
+            rng = np.random.default_rng(seed)
             roadmap = replan_roadmap(planner, reduced, start, self.time_limit, self.clock)
-            self._roadmaps[reduced.name] = (margins, roadmap)
-        record['kept_vertices'] = len(roadmap.vertices)
-        return replan(planner, reduced, start, seed, self.time_limit, self.clock, info=record,
-                      roadmap=roadmap)
+            leg, result = level_and_plan(planner, reduced, start, rng, self.time_limit,
+                                         self.clock, roadmap)
+            search = Search(record['requester'], record.get('margins', {}), start, leg,
+                            roadmap, rng, result)
+        record['vertices'] = search.result.vertices
+        if search.resumable:
+            self._timed_out[key] = search
+        return search.waypoints(reduced.name, record)
 
     def exhausted(self, dead: Iterable[int], stalled: bool = False) -> bool:
         """Tell whether the set ``dead`` will get no plan: no request of it is left to try.

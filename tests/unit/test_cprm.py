@@ -60,6 +60,26 @@ def test_plan_through_a_row_of_obstacles_is_admissible_everywhere() -> None:
     assert len(rm.vertices) >= result.vertices + 2
 
 
+def test_a_query_out_of_time_goes_on_where_it_stopped() -> None:
+    sc = scenario(obstacles=ROW, start=(0.6, 0.95, 0.2), goal=(1.9, 1.0, 0.2))
+    planner = make_planner(sc)
+    rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=0.3, clock='cpu'))
+    c0, cf = start_state(planner, sc), goal_state(planner, sc)
+    rng = np.random.default_rng(1)
+    out = rm.plan(c0, cf, rng)
+    assert not out.solved and out.reason.startswith('time limit')
+    query, vertices, arcs = rm.query, len(rm.vertices), dict(rm.arcs)
+    assert rm.vertices[query[0]] is c0 and rm.vertices[query[1]] is cf
+    result = rm.resume(rng, time_limit=60.0)
+    assert result.solved, result.reason
+    assert rm.query == query and len(rm.vertices) >= vertices    # no start, goal again
+    assert all(rm.arcs[key] is arc for key, arc in arcs.items())  # nothing tried again
+    check_path(planner, result.path)
+    np.testing.assert_allclose(result.path[0].c, c0.c)
+    with pytest.raises(ValueError, match='no query'):
+        Roadmap(planner, sc.field).resume(rng)
+
+
 @pytest.mark.parametrize('batch', [1, 4])
 def test_the_road_map_grows_by_its_batch(batch: int) -> None:
     # A blocked straight line: the PRM baseline must grow; every growth asks for one batch.

@@ -392,45 +392,6 @@ def test_a_swarm_that_loses_an_agent_in_process_still_reaches_the_goal(oct8):
     assert all(np.array_equal(x[2], run.truth[30][2]) for x in run.truth[30:])
 
 
-def test_the_benchs_replan_cache_reuses_each_search_and_its_failure(
-        oct8, tmp_path, monkeypatch) -> None:
-    """``bench_faults.py inprocess --replan-cache``: a search comes once, then from the cache."""
-    import importlib.util
-
-    import swarm_planner.degraded as degraded
-    spec = importlib.util.spec_from_file_location(
-        'bench_faults', DATA.parent.parent / 'bench' / 'bench_faults.py')
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    cached = bench.cached_replanner(tmp_path)
-    plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
-    first = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=cached(oct8, 0))
-    assert len(list(tmp_path.glob('*.pkl'))) == 1
-
-    def no_search(*args, **kwargs):
-        raise AssertionError('searched again')
-
-    def failed_search(*args, **kwargs):
-        raise RuntimeError('no plan')
-
-    monkeypatch.setattr(degraded.Replanner, 'search', no_search)
-    again = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=cached(oct8, 0))
-    replans = [[e for e in run.events if e['event'] == 'replan'] for run in (first, again)]
-    assert [e.get('cached') for e in replans[0]] == [None]
-    assert [e.get('cached') for e in replans[1]] == [True]
-    assert again.summary == first.summary
-    # A failed search is kept too: the attempt fails again, with the same message.
-    monkeypatch.setattr(degraded.Replanner, 'search', failed_search)
-    failing = bench.cached_replanner(tmp_path / 'failing')(oct8, 0, retry=False)
-    out = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=failing)
-    monkeypatch.setattr(degraded.Replanner, 'search', no_search)
-    again_failing = bench.cached_replanner(tmp_path / 'failing')(oct8, 0, retry=False)
-    out2 = run_inprocess(oct8, plan, seed=0, kills={2: 30}, replanner=again_failing)
-    for run in (out, out2):
-        assert run.summary['reason'] == 'no_plan'
-        assert [e['error'] for e in run.events if e['event'] == 'replan'] == ['no plan']
-
-
 def check_levelling(planner, leg):
     """Assert that a levelling leg is a valid path whose tilt never increases."""
     states = leg.states
@@ -615,23 +576,27 @@ def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
     assert small.violation(closer) == 'collision'
 
 
-def test_the_attempts_for_the_same_agents_search_one_road_map(oct8):
-    # Two beliefs of the swarm after agent 3's death, each planned on a budget too short to
-    # solve: the second attempt goes on with the way-points and arcs of the first (fig4,
-    # kill 2@40, seed 3: seven attempts of 120 s from nothing each failed, where one search
-    # solved in 426 s).
-    replanner = Replanner(oct8, seed=0, time_limit=0.5, order='arrival')
+def test_an_attempt_after_one_out_of_time_goes_on_with_its_search(oct8):
+    # Two beliefs of the swarm after agent 3's death, the first planned on a budget too short
+    # to solve: the second attempt goes on with the first's search (its start, road map and
+    # randomness) instead of starting its own from nothing (fig4, kill 2@40, seed 3: seven
+    # attempts of 120 s from nothing each failed, where one search solved in 426 s).
+    replanner = Replanner(oct8, seed=0, time_limit=0.3, order='arrival')
     replanner.request(tilted_request(oct8, 0, 2.0))
     first, _, _ = replanner.attempt(replanner.next_request())
-    (margins, roadmap), = replanner._roadmaps.values()
-    vertices, arcs = len(roadmap.vertices), set(roadmap.arcs)
-    assert first['status'] == 'failed' and first['kept_vertices'] == 0 and arcs
+    assert first['status'] == 'failed' and 'time limit' in first['error']
+    assert 'resumed' not in first
+    (search,) = replanner._timed_out.values()
+    roadmap, query, arcs = search.roadmap, search.roadmap.query, dict(search.roadmap.arcs)
+    replanner.time_limit = 60.0
     replanner.request(tilted_request(oct8, 5, 2.5))
-    second, _, _ = replanner.attempt(replanner.next_request())
-    assert second['status'] == 'failed' and second['margins'] == margins
-    assert second['kept_vertices'] == vertices
-    assert arcs < set(roadmap.arcs) and len(roadmap.vertices) > vertices
-    assert list(replanner._roadmaps.values()) == [(margins, roadmap)]
+    second, live, waypoints = replanner.attempt(replanner.next_request())
+    assert second['status'] == 'published' and second['resumed'] == 0
+    assert roadmap.query == query and all(roadmap.arcs[k] is a for k, a in arcs.items())
+    assert second['vertices'] == len(roadmap.vertices)
+    # The plan starts where the first belief put the swarm.
+    np.testing.assert_allclose(waypoints.configurations[0].as_vector(), search.start.c)
+    assert live == (0, 1, 2, 4, 5, 6, 7) and replanner._timed_out == {}
 
 
 def test_a_tilted_start_gets_the_margins_that_it_lies_outside_too(oct8):
