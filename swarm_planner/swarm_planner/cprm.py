@@ -250,6 +250,9 @@ class Roadmap:
         self._progress: Callable[[int, int], None] | None = None
         #: The last query's (c_0, c_f) vertex indices (:meth:`plan`; :meth:`resume`).
         self.query: tuple[int, int] | None = None
+        #: The candidate edges and the path being checked where the budget cut the search
+        #: off (:meth:`_lazy_search`), for :meth:`resume`.
+        self._cut_off: tuple[dict[tuple[int, int], float], list[int] | None] | None = None
 
     # -- vertices -----------------------------------------------------------------------
 
@@ -428,14 +431,17 @@ class Roadmap:
                                   planning_s=time.perf_counter() - t0,
                                   cpu_s=time.process_time() - c0)
         self.query = (self.add_vertex(start), self.add_vertex(goal))
+        self._cut_off = None
         return self._search(*self.query, rng, time_limit, progress)
 
     def resume(self, rng: np.random.Generator, time_limit: float | None = None,
                progress: Callable[[int, int], None] | None = None) -> PlanResult:
         """Go on with the last query (:meth:`plan`) for another budget, where it stopped.
 
-        Its way-points, arcs and failed arcs are all kept: the same search as one with the
-        two budgets together, but for where the lazy search's candidate path was cut off.
+        Its way-points, arcs and failed arcs are all kept, and the candidate path whose
+        check the budget cut off is checked on: the same search as one with the two budgets
+        together (but for a tie in the shortest paths, which the edges' order may break
+        otherwise).
         """
         if self.query is None:
             raise ValueError('resume: no query was planned on this road map')
@@ -464,9 +470,12 @@ class Roadmap:
 
         edges = 0
         while True:
-            candidates = self.candidate_edges()
+            if self._cut_off is not None:      # resumed: the search that the budget cut off
+                (candidates, pending), self._cut_off = self._cut_off, None
+            else:
+                candidates, pending = self.candidate_edges(), None
             edges = max(edges, len(candidates))
-            found = self._lazy_search(candidates, ia, ib, rng, k0, budget)
+            found = self._lazy_search(candidates, ia, ib, rng, k0, budget, pending)
             if found is not None:
                 out = result(True, '', found)
                 out.candidate_edges = edges
@@ -493,24 +502,35 @@ class Roadmap:
         return time.perf_counter if self.config.clock == 'wall' else time.process_time
 
     def _lazy_search(self, edges: dict[tuple[int, int], float], ia: int, ib: int,
-                     rng: np.random.Generator, t0: float, budget: float) -> list[int] | None:
-        """Shortest candidate paths, checked arc by arc; return a verified path or None."""
+                     rng: np.random.Generator, t0: float, budget: float,
+                     pending: list[int] | None = None) -> list[int] | None:
+        """Shortest candidate paths, checked arc by arc; return a verified path or None.
+
+        Where the budget cuts the search off, its candidate edges (as the checks left them)
+        and the path being checked (``pending``) are kept, and a resumed query
+        (:meth:`resume`) goes on with them: the search that it would have been uncut.
+        """
         m = len(self.vertices)
         clock = self._clock()
-        while clock() - t0 <= budget:
+        while True:
+            if clock() - t0 > budget:
+                self._cut_off = (edges, pending)
+                return None
             if not edges:
                 return None
-            keys = list(edges)
-            rows = [a for a, _ in keys]
-            cols = [b for _, b in keys]
-            graph = csr_matrix(([edges[k] for k in keys], (rows, cols)), shape=(m, m))
-            dist, pred = dijkstra(graph, indices=ia, return_predecessors=True)
-            if not np.isfinite(dist[ib]):
-                return None
-            path = [ib]
-            while path[-1] != ia:
-                path.append(int(pred[path[-1]]))
-            path.reverse()
+            path, pending = pending, None
+            if path is None:
+                keys = list(edges)
+                rows = [a for a, _ in keys]
+                cols = [b for _, b in keys]
+                graph = csr_matrix(([edges[k] for k in keys], (rows, cols)), shape=(m, m))
+                dist, pred = dijkstra(graph, indices=ia, return_predecessors=True)
+                if not np.isfinite(dist[ib]):
+                    return None
+                path = [ib]
+                while path[-1] != ia:
+                    path.append(int(pred[path[-1]]))
+                path.reverse()
             ok = True
             pairs = list(zip(path[:-1], path[1:]))
             # Check from both ends alternately (Lazy PRM): failures near the goal show early.
@@ -524,10 +544,10 @@ class Roadmap:
                     break
                 edges[(a, b)] = max(arc.length, 1e-9)
                 if clock() - t0 > budget:
+                    self._cut_off = (edges, path)
                     return None
             if ok:
                 return path
-        return None
 
     def _assemble(self, path_idx: list[int], out: PlanResult) -> None:
         """Chain the arcs along the path, relabelled so that the agents keep their identity."""

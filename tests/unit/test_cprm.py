@@ -60,11 +60,15 @@ def test_plan_through_a_row_of_obstacles_is_admissible_everywhere() -> None:
     assert len(rm.vertices) >= result.vertices + 2
 
 
-def test_a_query_out_of_time_goes_on_where_it_stopped() -> None:
+@pytest.mark.parametrize('cut', [0.05, 0.3])
+def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(cut: float) -> None:
     sc = scenario(obstacles=ROW, start=(0.6, 0.95, 0.2), goal=(1.9, 1.0, 0.2))
     planner = make_planner(sc)
-    rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=0.3, clock='cpu'))
     c0, cf = start_state(planner, sc), goal_state(planner, sc)
+    whole = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=60.0, clock='cpu'))
+    uncut = whole.plan(c0, cf, np.random.default_rng(1))
+    assert uncut.solved, uncut.reason
+    rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=cut, clock='cpu'))
     rng = np.random.default_rng(1)
     out = rm.plan(c0, cf, rng)
     assert not out.solved and out.reason.startswith('time limit')
@@ -74,8 +78,11 @@ def test_a_query_out_of_time_goes_on_where_it_stopped() -> None:
     assert result.solved, result.reason
     assert rm.query == query and len(rm.vertices) >= vertices    # no start, goal again
     assert all(rm.arcs[key] is arc for key, arc in arcs.items())  # nothing tried again
+    # The search that was cut off and resumed is the uncut one, arc for arc.
+    assert list(rm.arcs) == list(whole.arcs) and len(rm.vertices) == len(whole.vertices)
+    assert len(result.path) == len(uncut.path)
+    assert all(np.array_equal(a.c, b.c) for a, b in zip(result.path, uncut.path))
     check_path(planner, result.path)
-    np.testing.assert_allclose(result.path[0].c, c0.c)
     with pytest.raises(ValueError, match='no query'):
         Roadmap(planner, sc.field).resume(rng)
 
