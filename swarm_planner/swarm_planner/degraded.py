@@ -228,6 +228,13 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
 #: requests ran out of time; one of them, planned again with other seeds, solved in 42 and
 #: 81 s (docs/RESULTS.md, faults).
 REPLAN_TIME_LIMIT = 120.0
+#: How many more budgets a belief's search gets when it runs out of one (the set's next
+#: attempts go on with it, :meth:`Replanner.search`) before the next belief starts its own.
+#: A search's time is long-tailed, so neither going on for ever nor starting over each time
+#: is best: fig4 kill 2@40, on session 12's machine, seed 0's first search solves in 181
+#: s of CPU (going on with it is right), while session 9's seed 1 solved in a third belief's
+#: fresh search, after two that ran out (going on with the first did not solve in 840 s).
+RESUMES = 1
 
 
 #: What a re-plan does with the spare agents, those whose rods are free in its settled start
@@ -411,6 +418,8 @@ class Search:
         The search's randomness, where it stopped.
     result : PlanResult
         The road map's outcome so far.
+    budgets : int
+        The budgets it has had.
     """
 
     requester: int
@@ -420,6 +429,7 @@ class Search:
     roadmap: Roadmap | None
     rng: np.random.Generator
     result: PlanResult
+    budgets: int = 1
 
     @property
     def resumable(self) -> bool:
@@ -643,12 +653,13 @@ class Replanner:
         A start beyond a bound is levelled first (:func:`level_and_plan`). Where the set's
         previous attempt ran out of its budget, this one goes on with that search (its
         belief, road map and randomness: :meth:`~swarm_planner.cprm.Roadmap.resume`) for
-        another budget, instead of planning its own belief from nothing: the beliefs are
-        the same swarm standing in the same place to a few millimetres, and what a search
-        lacks is time (fig4, kill 2@40, seed 3: all seven 120 s attempts ran out of time,
-        where one search solves in 426 s; seed 0: its first in 181 s, docs/RESULTS.md,
-        faults). ``record`` gets ``resumed``: the requester whose search went on (absent
-        for a search of its own), and ``vertices``: the road map's size when it ended.
+        another budget, :data:`RESUMES` times at most, instead of planning its own belief
+        from nothing: the beliefs are the same swarm standing in the same place to a few
+        millimetres, and what a search lacks is time (fig4, kill 2@40, seed 3: all seven
+        120 s attempts ran out of time, where one search solves in 426 s; seed 0: its first
+        in 181 s, docs/RESULTS.md, faults). ``record`` gets ``resumed``: the requester whose
+        search went on (absent for a search of its own), and ``vertices``: the road map's
+        size when it ended.
 
         Raises
         ------
@@ -659,6 +670,7 @@ class Replanner:
         last = self._timed_out.pop(key, None)
         if last is not None and last.margins == record.get('margins'):
             last.result = last.roadmap.resume(last.rng, self.time_limit)
+            last.budgets += 1
             record['resumed'] = last.requester
             search = last
         else:
@@ -669,7 +681,7 @@ class Replanner:
             search = Search(record['requester'], record.get('margins', {}), start, leg,
                             roadmap, rng, result)
         record['vertices'] = search.result.vertices
-        if search.resumable:
+        if search.resumable and search.budgets <= RESUMES:
             self._timed_out[key] = search
         return search.waypoints(reduced.name, record)
 

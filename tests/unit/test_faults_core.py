@@ -16,12 +16,14 @@ from swarm_agent.faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeov
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractError, Cylinder,
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
-from swarm_planner.cprm import (goal_state, make_planner, REST_FREE_EXTENSION, Roadmap,
-                                RoadmapConfig, SamplerConfig, start_state, verify_path)
+from swarm_planner.cprm import (goal_state, make_planner, PlanResult, REST_FREE_EXTENSION,
+                                Roadmap, RoadmapConfig, SamplerConfig, start_state,
+                                verify_path)
 from swarm_planner.degraded import (DEAD_BODY_HEIGHT, DegradedError, fit_pose,
                                     held_goal, level_and_plan,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
+                                    RESUMES,
                                     retired_agents, spares, without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
@@ -597,6 +599,27 @@ def test_an_attempt_after_one_out_of_time_goes_on_with_its_search(oct8):
     # The plan starts where the first belief put the swarm.
     np.testing.assert_allclose(waypoints.configurations[0].as_vector(), search.start.c)
     assert live == (0, 1, 2, 4, 5, 6, 7) and replanner._timed_out == {}
+
+
+def test_a_search_goes_on_once_then_the_next_belief_starts_its_own(oct8, monkeypatch):
+    # A search's time is long-tailed: a belief's search gets RESUMES more budgets, then the
+    # next belief starts from nothing. (Every search here runs out of time at once.)
+    def out_of_time(roadmap, *args, **kwargs):
+        roadmap.query = roadmap.query or (0, 1)
+        return PlanResult(False, 'time limit (1 s, cpu) reached')
+
+    monkeypatch.setattr(Roadmap, 'plan', out_of_time)
+    monkeypatch.setattr(Roadmap, 'resume', out_of_time)
+    replanner = Replanner(oct8, seed=0, order='arrival')
+    records = []
+    for requester, degrees in ((0, 2.0), (5, 2.5), (6, 1.5)):
+        replanner.request(tilted_request(oct8, requester, degrees))
+        records.append(replanner.attempt(replanner.next_request())[0])
+    assert [r['status'] for r in records] == ['failed'] * 3
+    assert RESUMES == 1
+    assert [r.get('resumed') for r in records] == [None, 0, None]
+    (search,) = replanner._timed_out.values()
+    assert search.requester == 6 and search.budgets == 1
 
 
 def test_a_tilted_start_gets_the_margins_that_it_lies_outside_too(oct8):
