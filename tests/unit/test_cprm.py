@@ -60,13 +60,19 @@ def test_plan_through_a_row_of_obstacles_is_admissible_everywhere() -> None:
     assert len(rm.vertices) >= result.vertices + 2
 
 
-@pytest.mark.parametrize('cut', [0.05, 0.3])
-def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(cut: float) -> None:
+@pytest.fixture(scope='module')
+def uncut():
+    """The row's query searched in one budget: its planner, c_0, c_f, road map, result."""
     sc = scenario(obstacles=ROW, start=(0.6, 0.95, 0.2), goal=(1.9, 1.0, 0.2))
     planner = make_planner(sc)
     c0, cf = start_state(planner, sc), goal_state(planner, sc)
     whole = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=60.0, clock='cpu'))
-    uncut = whole.plan(c0, cf, np.random.default_rng(1))
+    return sc, planner, c0, cf, whole, whole.plan(c0, cf, np.random.default_rng(1))
+
+
+@pytest.mark.parametrize('cut', [0.05, 0.3])
+def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(uncut, cut: float) -> None:
+    sc, planner, c0, cf, whole, uncut = uncut
     assert uncut.solved, uncut.reason
     rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=cut, clock='cpu'))
     rng = np.random.default_rng(1)
