@@ -353,10 +353,14 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
     (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as :func:`held_goal` does for
     the goal); ``time_limit`` [s of ``clock``] is each query's budget.
     """
-    side = sides(start)
-    return Roadmap(planner, reduced.field, 'crawl',
-                   SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side))),
+    return Roadmap(planner, reduced.field, 'crawl', _side_sampler(start),
                    RoadmapConfig(time_limit=time_limit, clock=clock))
+
+
+def _side_sampler(state: CState) -> SamplerConfig:
+    """Return the sampler whose way-points keep every agent on its side in ``state``."""
+    side = sides(state)
+    return SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side)))
 
 
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
@@ -392,9 +396,9 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
                    or leg.reason)
             return leg, PlanResult(False, f'the start could not be levelled ({why})')
     first = start if leg is None else leg.states[-1]
-    fresh = replan_roadmap(planner, reduced, first, time_limit, clock)
-    if roadmap is None or roadmap.planner is not planner or roadmap.sampler != fresh.sampler:
-        roadmap = fresh
+    if (roadmap is None or roadmap.planner is not planner
+            or roadmap.sampler != _side_sampler(first)):
+        roadmap = replan_roadmap(planner, reduced, first, time_limit, clock)
     return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng, time_limit)
 
 
