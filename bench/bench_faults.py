@@ -10,7 +10,7 @@
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
         --seeds 0-9 [--kill 2@40 ...] [--max-steps N] \
-        [--spare-policy keep|retire|retire_on_stall] [--replan-time-limit S] [--json OUT]
+        [--spare-policy keep|retire|retire_on_stall] [--replan-time-limit STEPS] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -31,11 +31,10 @@ take turns run by run; each run records the machine's load average when it ended
 - ``inprocess``: ``kill`` without ROS (:func:`swarm_sim.inprocess.run_inprocess`, no kill:
   the fault-free run): the same cores and the same re-plan policy, no wall-clock deadline
   (a death is noticed at the next step, a re-plan arrives at once), one process; its
-  outcome is bit for bit reproducible, but for a re-plan whose search runs to its budget of
-  CPU time (the road map it reaches by then depends on the machine's speed).
-  ``--replan-time-limit`` sets the re-plan searches' budget [s of CPU] (default the planner
-  node's, :data:`~swarm_planner.degraded.REPLAN_TIME_LIMIT`): the same budget does less work
-  on a slower machine (docs/RESULTS.md, faults, "Session 12").
+  outcome is bit for bit reproducible, on any machine: the re-plan searches' budget counts
+  the local planner's time-steps (``--replan-time-limit``, default the planner node's,
+  :data:`~swarm_planner.degraded.REPLAN_TIME_LIMIT`), not seconds (docs/RESULTS.md, faults,
+  "Session 13").
 
 A machine loaded by other work slows every run (the deadlines are wall clock: a loaded
 machine may turn a slow message into a lost one); the figures in docs/RESULTS.md say where
@@ -292,7 +291,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                                                         'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
                                                         'retired', 'error', 'resumed',
-                                                        'vertices')
+                                                        'vertices', 'time_steps')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'stall_requests': sum(e['event'] == 'stalled' for e in run.events),
@@ -332,7 +331,8 @@ def main() -> None:
                            help='what a re-plan does with the spare agents (live runs: '
                            'run_scenario --spare-policy, after --extra)')
             p.add_argument('--replan-time-limit', type=float, default=REPLAN_TIME_LIMIT,
-                           metavar='S', help='each re-plan search\'s budget [s of CPU]')
+                           metavar='STEPS', help='each re-plan search\'s budget '
+                           '[local-planner time-steps]')
         else:
             p.add_argument('--seed', type=int, default=0)
         if name == 'silence':

@@ -95,6 +95,11 @@ class SamplerConfig:
     sides: tuple[int, ...] | None = None
 
 
+#: What a planning budget counts (:attr:`RoadmapConfig.clock`), and its unit in messages.
+CLOCKS = ('wall', 'cpu', 'steps')
+_UNITS = {'wall': 's, wall', 'cpu': 's, cpu', 'steps': 'time-steps'}
+
+
 @dataclass(frozen=True)
 class RoadmapConfig:
     """The road map's search parameters.
@@ -111,10 +116,12 @@ class RoadmapConfig:
     max_vertices : int
         The road map stops growing here.
     time_limit : float
-        Planning time budget [s].
-    clock : {'wall', 'cpu'}
-        What ``time_limit`` counts: wall-clock time, or this process's CPU time (robust on a
-        machine shared with other work; both are reported either way).
+        Planning budget, in the unit of ``clock``.
+    clock : {'wall', 'cpu', 'steps'}
+        What ``time_limit`` counts: wall-clock time [s], this process's CPU time [s] (robust
+        on a machine shared with other work), or the local planner's time-steps spent on the
+        road map's arcs (:attr:`Roadmap.rounds`): the same budget on any machine, so that a
+        query's outcome depends on its seed alone. Wall and CPU time are reported either way.
     max_rounds : int, optional
         Time-steps per arc at most (default the scenario's ``max_steps``).
     extend : float
@@ -134,7 +141,9 @@ class RoadmapConfig:
     extend: float = 0.5
 
     def __post_init__(self) -> None:
-        """Reject a batch that cannot grow the road map, and a k or radius with no edge."""
+        """Reject a batch that cannot grow the road map, a k or radius with no edge, a clock."""
+        if self.clock not in CLOCKS:
+            raise ValueError(f'clock must be one of {CLOCKS}, got {self.clock!r}')
         for name in ('batch', 'k'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
@@ -247,6 +256,9 @@ class Roadmap:
         #: Cached arcs, keyed by (from, to) vertex indices; failures as well.
         self.arcs: dict[tuple[int, int], Arc] = {}
         self.arcs_tried = 0
+        #: The local planner's time-steps spent on this road map: its arcs' (cached or not,
+        #: successful or not) and a pick-up's (:func:`plan_scenario`); the ``'steps'`` clock.
+        self.rounds = 0
         self._progress: Callable[[int, int], None] | None = None
         #: The last query's (c_0, c_f) vertex indices (:meth:`plan`; :meth:`resume`).
         self.query: tuple[int, int] | None = None
@@ -373,6 +385,7 @@ class Roadmap:
                 arc = self.planner.straight_arc(start, target)
             self.arcs[key] = arc
             self.arcs_tried += 1
+            self.rounds += arc.rounds
             if self._progress is not None:
                 self._progress(len(self.vertices), self.arcs_tried)
             if not arc.success and self.connector == 'crawl' and self.config.extend > 0.0:
@@ -419,7 +432,7 @@ class Roadmap:
         rng : numpy.random.Generator
             The sampler's and the local planner's randomness.
         time_limit : float, optional
-            Budget [s] (default ``config.time_limit``; the clock of ``config.clock``).
+            Budget (default ``config.time_limit``; in the unit of ``config.clock``).
         progress : callable, optional
             Called as ``progress(vertices, arcs_tried)`` after every arc.
         """
@@ -481,8 +494,8 @@ class Roadmap:
                 out.candidate_edges = edges
                 return out
             if clock() - k0 > budget:
-                out = result(False, f'time limit ({budget:.3g} s, {self.config.clock}) '
-                             'reached')
+                out = result(False, f'time limit ({budget:.3g} '
+                             f'{_UNITS[self.config.clock]}) reached')
                 out.candidate_edges = edges
                 return out
             if len(self.vertices) >= self.config.max_vertices:
@@ -497,8 +510,8 @@ class Roadmap:
 
     def _clock(self) -> Callable[[], float]:
         """Return the clock the time limit counts (see :class:`RoadmapConfig`)."""
-        if self.config.clock not in ('wall', 'cpu'):
-            raise ValueError(f"clock must be 'wall' or 'cpu', got {self.config.clock!r}")
+        if self.config.clock == 'steps':
+            return lambda: float(self.rounds)
         return time.perf_counter if self.config.clock == 'wall' else time.process_time
 
     def _lazy_search(self, edges: dict[tuple[int, int], float], ia: int, ib: int,
@@ -636,10 +649,10 @@ def plan_scenario(scenario: Scenario, rng: np.random.Generator,
     joined (the carry relabelled to the agents' identities).
     """
     t0, c0 = time.perf_counter(), time.process_time()
-    clock = time.perf_counter if config.clock == 'wall' else time.process_time
-    k0 = clock()
     planner = make_planner(scenario) if planner is None else planner
     roadmap = Roadmap(planner, scenario.field, connector, sampler, config)
+    clock = roadmap._clock()
+    k0 = clock()
     c_0, c_f = start_state(planner, scenario), goal_state(planner, scenario)
     pickup: Arc | None = None
     if not holds_load(planner, scenario):
@@ -648,6 +661,7 @@ def plan_scenario(scenario: Scenario, rng: np.random.Generator,
             return PlanResult(False, f'pick-up failed ({pickup.reason})', path=pickup.states,
                               events=pickup.events, planning_s=time.perf_counter() - t0,
                               cpu_s=time.process_time() - c0), roadmap
+        roadmap.rounds += pickup.rounds   # the pick-up's time-steps count as the arcs' do
     budget = config.time_limit - (clock() - k0)
     result = roadmap.plan(c_0, c_f, rng, time_limit=budget, progress=progress)
     result.planning_s = time.perf_counter() - t0

@@ -51,8 +51,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, Cylinder,
                                  finite_array, LoadPose, PlatformSpec, Scenario, Waypoints)
 
-from .cprm import (goal_state, make_planner, PlanResult, REST_FREE_EXTENSION, Roadmap,
-                   RoadmapConfig, SamplerConfig)
+from .cprm import (CLOCKS, goal_state, make_planner, PlanResult, REST_FREE_EXTENSION,
+                   Roadmap, RoadmapConfig, SamplerConfig)
 from .cspace import CState, MoveError
 from .local_planner import Arc, LocalPlanner, RECOVERABLE, sides
 
@@ -222,12 +222,18 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     return goal_state(planner, scenario)
 
 
-#: Swarm-CPRM's budget per re-plan attempt [s of the Replanner's clock]: the first plan's
-#: (the planner node's ``time_limit``). With 60 s, fig4 after a death (kill 2@40, seeds 0
-#: and 5, the agents' steps weighted by ``SHORTENING_GAIN``) ended without a plan: all seven
-#: requests ran out of time; one of them, planned again with other seeds, solved in 42 and
-#: 81 s (docs/RESULTS.md, faults).
-REPLAN_TIME_LIMIT = 120.0
+#: What the re-plans' budget counts (:class:`Replanner`'s ``clock``): the local planner's
+#: time-steps (:class:`~swarm_planner.cprm.RoadmapConfig`), so that a re-plan's outcome is
+#: the same on any machine, however fast or loaded. Up to session 12 it was CPU seconds, and
+#: a run's outcome depended on the machine (the same search: 76 s of CPU on session 9's,
+#: 181 s on session 12's; docs/RESULTS.md, faults, "Session 13").
+REPLAN_CLOCK = 'steps'
+#: Swarm-CPRM's budget per re-plan attempt [local-planner time-steps, :data:`REPLAN_CLOCK`].
+#: fig4, kill 2@40, seed 0: the first belief's search solves in 8957 time-steps (10
+#: way-points; 93 vertices); session 9's 120 s of CPU did about 14000 there, session 12's
+#: about 5000. One time-step costs about 20-25 ms of CPU on session 12's machine (seven
+#: agents in fig4), 8 ms on session 9's.
+REPLAN_TIME_LIMIT = 10000.0
 #: How many more budgets a belief's search gets when it runs out of one (the set's next
 #: attempts go on with it, :meth:`Replanner.search`) before the next belief starts its own.
 #: A search's time is long-tailed, so neither going on for ever nor starting over each time
@@ -346,12 +352,12 @@ def replan_planner(scenario: Scenario, reduced: Scenario, start: CState
 
 
 def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time_limit: float,
-                   clock: str = 'wall') -> Roadmap:
+                   clock: str = REPLAN_CLOCK) -> Roadmap:
     """Return an empty road map for a re-plan from ``start``: its way-points keep the sides.
 
     Every agent stands on the side of its node's rod that it stands on in ``start``
     (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as :func:`held_goal` does for
-    the goal); ``time_limit`` [s of ``clock``] is each query's budget.
+    the goal); ``time_limit`` (in the unit of ``clock``) is each query's budget.
     """
     return Roadmap(planner, reduced.field, 'crawl', _side_sampler(start),
                    RoadmapConfig(time_limit=time_limit, clock=clock))
@@ -364,7 +370,7 @@ def _side_sampler(state: CState) -> SamplerConfig:
 
 
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
-                   rng: np.random.Generator, time_limit: float, clock: str = 'wall',
+                   rng: np.random.Generator, time_limit: float, clock: str = REPLAN_CLOCK,
                    roadmap: Roadmap | None = None) -> tuple[Arc | None, PlanResult]:
     """Run Swarm-CPRM from ``start``, levelled first if it lies beyond a bound.
 
@@ -484,10 +490,12 @@ class Replanner:
     seed : int
         The re-plans' seeds are ``seed + 1``, ``seed + 2``, ... in the order they are tried.
     time_limit : float
-        Swarm-CPRM's budget per attempt [s] (default :data:`REPLAN_TIME_LIMIT`).
-    clock : {'wall', 'cpu'}
-        What the budget counts: by default this process's CPU time (on a machine shared
-        with other work, wall time is mostly the others').
+        Swarm-CPRM's budget per attempt, in the unit of ``clock`` (default
+        :data:`REPLAN_TIME_LIMIT`).
+    clock : {'wall', 'cpu', 'steps'}
+        What the budget counts (:data:`~swarm_planner.cprm.CLOCKS`): by default
+        (:data:`REPLAN_CLOCK`) the local planner's time-steps, the same on any machine; or
+        wall or CPU seconds.
     retry : bool
         After a failed attempt, plan the set's next request (False: the first attempt for a
         set is final, as before this policy).
@@ -509,7 +517,7 @@ class Replanner:
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = REPLAN_TIME_LIMIT,
-                 clock: str = 'cpu', retry: bool = True, order: str = 'tilt',
+                 clock: str = REPLAN_CLOCK, retry: bool = True, order: str = 'tilt',
                  spare_policy: str = SPARE_POLICY) -> None:
         if order not in ('tilt', 'arrival'):
             raise ValueError(f"order must be 'tilt' or 'arrival', got {order!r}")
@@ -521,6 +529,10 @@ class Replanner:
         self.order = order
         self.scenario = scenario
         self.seed = int(seed)
+        if clock not in CLOCKS:
+            raise ValueError(f'clock must be one of {CLOCKS}, got {clock!r}')
+        if not time_limit > 0:
+            raise ValueError(f'time_limit must be > 0, got {time_limit}')
         self.time_limit = float(time_limit)
         self.clock = clock
         #: One entry per attempt: dead, requester, status, planning_s, ...
@@ -662,13 +674,14 @@ class Replanner:
         millimetres, and what a search lacks is time (fig4, kill 2@40, seed 3: all seven
         120 s attempts ran out of time, where one search solves in 426 s; seed 0: its first
         in 181 s, docs/RESULTS.md, faults). ``record`` gets ``resumed``: the requester whose
-        search went on (absent for a search of its own), and ``vertices``: the road map's
-        size when it ended.
+        search went on (absent for a search of its own), ``vertices``: the road map's size
+        when it ended, and ``time_steps``: the local planner's time-steps spent on it by then
+        (:attr:`~swarm_planner.cprm.Roadmap.rounds`; the budget's unit by default).
 
         Raises
         ------
         RuntimeError
-            No plan was found within the budget [s] (:attr:`time_limit` of :attr:`clock`).
+            No plan was found within the budget (:attr:`time_limit` of :attr:`clock`).
         """
         key = (reduced.name, bool(record.get('stalled')))
         last = self._timed_out.pop(key, None)
@@ -685,6 +698,7 @@ class Replanner:
             search = Search(record['requester'], record.get('margins', {}), start, leg,
                             roadmap, rng, result)
         record['vertices'] = search.result.vertices
+        record['time_steps'] = search.roadmap.rounds
         if search.resumable and search.budgets <= RESUMES:
             self._timed_out[key] = search
         return search.waypoints(reduced.name, record)

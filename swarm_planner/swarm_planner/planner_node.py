@@ -13,11 +13,12 @@ thread (so that the node stays responsive) plans the requests of a set of dead a
 a time, the least tilted start first, until one gives a plan
 (:class:`swarm_planner.degraded.Replanner`: the scenario without them, their bodies as
 obstacles, the load settled on the rest, Swarm-CPRM to the goal within
-``replan_time_limit`` seconds of ``replan_clock`` time, CPU by default: on a loaded machine
-wall time is mostly other work's) and publishes it, latched, on ``/planner/replan`` with the
-ids of the agents it is for; later requests for the same set are answered by that plan. When
-every agent left has had its attempt and all failed, it says so, latched, on
-``/planner/replan_failed`` (the set of dead agents), and the sim ends the run (``no_plan``).
+``replan_time_limit`` of ``replan_clock``: by default local-planner time-steps, the same
+search on any machine, however fast or loaded; or wall or CPU seconds) and publishes it,
+latched, on ``/planner/replan`` with the ids of the agents it is for; later requests for
+the same set are answered by that plan. When every agent left has had its attempt and all
+failed, it says so, latched, on ``/planner/replan_failed`` (the set of dead agents), and
+the sim ends the run (``no_plan``).
 ``spare_policy`` (:data:`swarm_planner.degraded.SPARE_POLICIES`): with ``retire``, a re-plan
 with more than six agents left is for the six carriers of its start, and the agents it
 leaves out let go of their rods and park; with ``retire_on_stall`` (the default) the spares
@@ -45,9 +46,9 @@ from swarm_msgs_py.node_main import run_node
 from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
-from .cprm import make_planner, Roadmap, RoadmapConfig, start_state, goal_state
-from .degraded import (failure_to_msg, held_goal, plan_to_msg, REPLAN_TIME_LIMIT, Replanner,
-                       request_from_msg, SPARE_POLICIES, SPARE_POLICY)
+from .cprm import CLOCKS, make_planner, Roadmap, RoadmapConfig, start_state, goal_state
+from .degraded import (failure_to_msg, held_goal, plan_to_msg, REPLAN_CLOCK, REPLAN_TIME_LIMIT,
+                       Replanner, request_from_msg, SPARE_POLICIES, SPARE_POLICY)
 
 
 class PlannerNode(Node):
@@ -60,7 +61,7 @@ class PlannerNode(Node):
         self.declare_parameter('time_limit', 120.0)
         self.declare_parameter('plan_file', '')
         self.declare_parameter('replan_time_limit', REPLAN_TIME_LIMIT)
-        self.declare_parameter('replan_clock', 'cpu')
+        self.declare_parameter('replan_clock', REPLAN_CLOCK)
         self.declare_parameter('spare_policy', SPARE_POLICY)
         self.declare_parameter('result_path', '')
         path = self.get_parameter('scenario').value
@@ -76,12 +77,12 @@ class PlannerNode(Node):
         self.plan_file = self.get_parameter('plan_file').value
         self.replan_time_limit = self.get_parameter('replan_time_limit').value
         if not self.replan_time_limit > 0:
-            raise ValueError(f'parameter replan_time_limit: must be > 0 s, got '
+            raise ValueError(f'parameter replan_time_limit: must be > 0, got '
                              f'{self.replan_time_limit}')
         self.result_path = self.get_parameter('result_path').value
         self.replan_clock = self.get_parameter('replan_clock').value
-        if self.replan_clock not in ('wall', 'cpu'):
-            raise ValueError(f"parameter replan_clock: 'wall' or 'cpu', got "
+        if self.replan_clock not in CLOCKS:
+            raise ValueError(f'parameter replan_clock: one of {", ".join(CLOCKS)}, got '
                              f'{self.replan_clock!r}')
         spare_policy = self.get_parameter('spare_policy').value
         if spare_policy not in SPARE_POLICIES:

@@ -5,7 +5,8 @@
     run_scenario --scenario NAME|PATH [--seed S] [--out DIR] [--max-steps K]
                  [--domain-id D] [--plan PLAN.json] [--timeout SECONDS]
                  [--fault kill:AGENT@STEP | silence:AGENT@STEP+STEPS | drop:P ...]
-                 [--liveness-timeout S] [--turn-timeout S] [--replan-time-limit S]
+                 [--liveness-timeout S] [--turn-timeout S] [--replan-time-limit T]
+                 [--replan-clock steps|cpu|wall]
                  [--spare-policy keep|retire|retire_on_stall] [--stall-turns N]
 
 Starts ``sim``, ``planner`` and one ``agent`` process per robot (no ros2 launch), each in its
@@ -59,7 +60,8 @@ from swarm_msgs_py import topics
 from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import ScenarioError
 from swarm_msgs_py.types import STEP_PERIOD_NS
-from swarm_planner.degraded import SPARE_POLICIES, SPARE_POLICY
+from swarm_planner.cprm import CLOCKS
+from swarm_planner.degraded import REPLAN_TIME_LIMIT, SPARE_POLICIES, SPARE_POLICY
 from swarm_planner.planner_node import load_plan_file
 
 from . import scenarios
@@ -116,8 +118,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help='the sim\'s deadline [s] on a turn\'s reply (default: the sim '
                         f'node\'s, {TURN_TIMEOUT:g} s)')
     parser.add_argument('--replan-time-limit', type=float, default=None,
-                        help='the planner\'s budget [s] for a re-plan (default: the planner '
-                        'node\'s, 60 s)')
+                        help='the planner\'s budget for a re-plan search [local-planner '
+                        f'time-steps] (default: the planner node\'s, {REPLAN_TIME_LIMIT:g})')
+    parser.add_argument('--replan-clock', choices=CLOCKS, default=None,
+                        help='what --replan-time-limit counts: local-planner time-steps (the '
+                        'planner node\'s default, the same search on any machine), wall or '
+                        'CPU seconds')
     parser.add_argument('--stall-turns', type=int, default=None,
                         help='turns without progress on the plan after which an agent asks for '
                         f'a plan from where the swarm stands (default: the agent node\'s, '
@@ -170,6 +176,7 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
                     results_dir: Path | None = None, liveness_timeout: float | None = None,
                     turn_timeout: float | None = None,
                     replan_time_limit: float | None = None,
+                    replan_clock: str | None = None,
                     estimator: str = DEFAULT_ESTIMATOR,
                     spare_policy: str | None = None,
                     stall_turns: int | None = None) -> dict[str, list[str]]:
@@ -180,13 +187,16 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
     ``estimator`` is the agents' localization; ``faults`` sets the agents' ``silence`` and
     the publishers' ``drop_probability`` (the kills are the caller's); ``results_dir`` gets
     each agent's and the planner's result file (``<name>.json``); the timeouts, the agents'
-    ``stall_turns`` and the re-plan's ``spare_policy`` are the nodes' defaults unless given.
+    ``stall_turns`` and the re-plan's budget, clock and ``spare_policy`` are the nodes'
+    defaults unless given.
     """
     faults = faults or FaultPlan()
     common = {'scenario': str(scenario_path), 'seed': seed}
     planner = dict(common, plan_file=str(plan_file)) if plan_file else dict(common)
     if replan_time_limit is not None:
         planner['replan_time_limit'] = float(replan_time_limit)
+    if replan_clock is not None:
+        planner['replan_clock'] = replan_clock
     if spare_policy is not None:
         planner['spare_policy'] = spare_policy
     if results_dir is not None:
@@ -290,6 +300,7 @@ def run(args: argparse.Namespace) -> dict:
                                liveness_timeout=args.liveness_timeout,
                                turn_timeout=args.turn_timeout,
                                replan_time_limit=args.replan_time_limit,
+                               replan_clock=args.replan_clock,
                                spare_policy=args.spare_policy, stall_turns=args.stall_turns,
                                estimator=args.estimator)
     processes: dict[str, NodeProcess] = {}

@@ -82,7 +82,7 @@ def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(oct8_plan), '--max-steps', str(limit), '--fault',
                           f'kill:{dead}@{at}', '--liveness-timeout', '1', '--turn-timeout',
-                          '3', '--replan-time-limit', '20')
+                          '3', '--replan-time-limit', '2000')
     report = read_report(out, result)
     # The sim: the agent died once, by the turn deadline, at the step it was killed in.
     lost = report['agents_lost']
@@ -137,7 +137,8 @@ def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(oct8_plan), '--max-steps', '200', '--fault', 'kill:2@12',
                           '--liveness-timeout', '1', '--turn-timeout', '3',
-                          '--replan-time-limit', '0.001')   # no search can succeed in 1 ms
+                          '--replan-time-limit', '0.001', '--replan-clock', 'cpu')
+    # (no search can succeed in 1 ms of CPU; a budget of time-steps lets its first arc run)
     assert result.returncode == 1, result.stderr[-3000:]
     report = read_report(out, result)
     assert report['reached'] is False and report['reason'] == 'no_plan'
@@ -177,7 +178,7 @@ def test_a_stalled_swarm_asks_and_a_spare_is_retired(oct8, oct8_plan, domain_id,
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(walled), '--spare-policy', 'retire_on_stall', '--stall-turns',
-                          '30', '--replan-time-limit', '60', timeout=300.0)
+                          '30', '--replan-time-limit', '2000', timeout=300.0)
     report = read_report(out, result)
     replans = report['replan_details']
     # Every attempt was a stall's; the eight's stall was planned from one belief after
@@ -210,7 +211,7 @@ def test_a_stalled_swarm_with_no_spare_gets_a_plan_from_where_it_stands(
     walled = plan_into_the_wall(short6_plan, 6, 0.5, tmp_path / 'plan.json')
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(short6), '--seed', '3', '--plan',
-                          str(walled), '--stall-turns', '30', '--replan-time-limit', '60',
+                          str(walled), '--stall-turns', '30', '--replan-time-limit', '2000',
                           timeout=300.0)
     report = read_report(out, result)
     replans = report['replan_details']

@@ -169,7 +169,7 @@ def test_bad_parameters_exit_with_one_line(short6, tmp_path):
          'agent: parameter liveness_timeout: must be > 0'),
         (node_command('swarm_planner.planner_node', {'scenario': str(short6),
                                                      'replan_time_limit': 0.0}),
-         'planner: parameter replan_time_limit: must be > 0 s'),
+         'planner: parameter replan_time_limit: must be > 0'),
         (node_command('swarm_agent.agent_node', {'scenario': str(short6), 'agent_id': 6}),
          'agent: parameter agent_id: 6 is not an agent of short6 (0..5)'),
         (node_command('swarm_agent.agent_node', {'scenario': str(tmp_path / 'x.yaml'),

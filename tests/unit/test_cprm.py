@@ -66,26 +66,31 @@ def uncut():
     sc = scenario(obstacles=ROW, start=(0.6, 0.95, 0.2), goal=(1.9, 1.0, 0.2))
     planner = make_planner(sc)
     c0, cf = start_state(planner, sc), goal_state(planner, sc)
-    whole = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=60.0, clock='cpu'))
+    whole = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=1e6, clock='steps'))
     return sc, planner, c0, cf, whole, whole.plan(c0, cf, np.random.default_rng(1))
 
 
-@pytest.mark.parametrize('cut', [0.05, 0.3])
-def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(uncut, cut: float) -> None:
+@pytest.mark.parametrize('fraction', [0.1, 0.6])
+def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(uncut, fraction: float) -> None:
+    # The budget counts the local planner's time-steps: the cut falls at the same arc on any
+    # machine.
     sc, planner, c0, cf, whole, uncut = uncut
     assert uncut.solved, uncut.reason
-    rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=cut, clock='cpu'))
+    cut = round(fraction * whole.rounds)
+    rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=cut, clock='steps'))
     rng = np.random.default_rng(1)
     out = rm.plan(c0, cf, rng)
-    assert not out.solved and out.reason.startswith('time limit')
+    assert not out.solved and out.reason == f'time limit ({cut:.3g} time-steps) reached'
+    assert cut < rm.rounds < whole.rounds          # it stopped past the budget, mid-search
     query, vertices, arcs = rm.query, len(rm.vertices), dict(rm.arcs)
     assert rm.vertices[query[0]] is c0 and rm.vertices[query[1]] is cf
-    result = rm.resume(rng, time_limit=60.0)
+    result = rm.resume(rng, time_limit=1e6)
     assert result.solved, result.reason
     assert rm.query == query and len(rm.vertices) >= vertices    # no start, goal again
     assert all(rm.arcs[key] is arc for key, arc in arcs.items())  # nothing tried again
     # The search that was cut off and resumed is the uncut one, arc for arc.
     assert list(rm.arcs) == list(whole.arcs) and len(rm.vertices) == len(whole.vertices)
+    assert rm.rounds == whole.rounds
     assert len(result.path) == len(uncut.path)
     assert all(np.array_equal(a.c, b.c) for a, b in zip(result.path, uncut.path))
     check_path(planner, result.path)
@@ -119,6 +124,13 @@ def test_the_road_map_grows_by_its_batch(batch: int) -> None:
 def test_a_batch_that_cannot_grow_is_rejected(batch: object) -> None:
     with pytest.raises(ValueError, match='batch'):
         RoadmapConfig(batch=batch)                       # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize('clock', ['steps', 'cpu', 'wall'])
+def test_a_clock_is_one_of_three(clock: str) -> None:
+    assert RoadmapConfig(clock=clock).clock == clock
+    with pytest.raises(ValueError, match="clock must be one of .*'process'"):
+        RoadmapConfig(clock='process')
 
 
 @pytest.mark.parametrize('k, radius', [(0, 3.0), (2.5, 3.0), (True, 3.0), (10, 0.0),

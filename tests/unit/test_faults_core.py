@@ -356,7 +356,7 @@ def unsettled_request(scenario, requester):
 def test_a_failed_request_is_not_final_the_next_one_is_planned(oct8, order):
     bad = unsettled_request(oct8, 0)
     good = tilted_request(oct8, 5, 2.0)
-    replanner = Replanner(oct8, seed=0, time_limit=30.0, order=order)
+    replanner = Replanner(oct8, seed=0, time_limit=3000.0, order=order)
     replanner.request(bad)
     replanner.request(good)
     replanner.request(good)                 # a repeated request is not planned twice
@@ -373,7 +373,7 @@ def test_a_failed_request_is_not_final_the_next_one_is_planned(oct8, order):
     replanner.request(tilted_request(oct8, 6, 4.0))
     assert replanner.run() == [] and len(replanner.records()) == len(done)
     # As before this policy: the first attempt is final.
-    once = Replanner(oct8, seed=0, time_limit=30.0, retry=False, order='arrival')
+    once = Replanner(oct8, seed=0, time_limit=3000.0, retry=False, order='arrival')
     once.request(bad)
     once.request(good)
     assert [r['status'] for r, _, _ in once.run()] == ['failed']
@@ -444,7 +444,7 @@ def test_a_start_beyond_the_tilt_bound_is_levelled_then_planned(oct8, agent):
     # The re-plan the agents get starts where they stand (the tilted start).
     request = ReplanRequest(0, (agent,), Configuration.from_pose(
         tight.platform, start.pose(), start.agents))
-    replanner = Replanner(tight, seed=0, time_limit=30.0)
+    replanner = Replanner(tight, seed=0, time_limit=3000.0)
     replanner.request(request)
     [(record, live, waypoints)] = replanner.run()
     assert record['status'] == 'published', record
@@ -724,14 +724,14 @@ def test_a_retiring_replan_is_for_the_six_carriers_of_its_start(oct8):
                                fit_pose(oct8.platform, request.configuration))
     spare = spares(start, live)
     assert len(spare) == 1 and not start.carrying[live.index(spare[0])]
-    keep = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='keep')
+    keep = Replanner(oct8, seed=0, time_limit=3000.0, spare_policy='keep')
     keep.request(request)
     assert keep.run()[0][1] == live
     # The default keeps the spares while a plan with them is found.
-    default = Replanner(oct8, seed=0, time_limit=30.0)
+    default = Replanner(oct8, seed=0, time_limit=3000.0)
     default.request(request)
     assert default.spare_policy == 'retire_on_stall' and default.run()[0][1] == live
-    retire = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='retire')
+    retire = Replanner(oct8, seed=0, time_limit=3000.0, spare_policy='retire')
     retire.request(request)
     [(record, six, waypoints)] = retire.run()
     assert record['status'] == 'published' and record['retired'] == list(spare)
@@ -745,6 +745,11 @@ def test_a_retiring_replan_is_for_the_six_carriers_of_its_start(oct8):
     assert retire.run() == []
     with pytest.raises(ValueError):
         Replanner(oct8, seed=0, spare_policy='drop')
+    with pytest.raises(ValueError, match='clock'):
+        Replanner(oct8, seed=0, clock='cycles')
+    with pytest.raises(ValueError, match='time_limit'):
+        Replanner(oct8, seed=0, time_limit=0.0)
+    assert Replanner(oct8, seed=0).clock == 'steps'   # the same search on any machine
 
 
 def test_in_process_the_spare_retires_and_the_six_carry_the_load_to_the_goal(oct8):

@@ -35,8 +35,9 @@ def request(scenario, requester: int, degrees: float = 2.0) -> ReplanRequest:
 
 
 def test_a_set_is_given_up_only_once_every_agent_left_has_failed(oct8):
-    # A budget of 1 ms: every search runs out before its first arc.
-    replanner = Replanner(oct8, seed=0, time_limit=1e-3, spare_policy='keep')
+    # A budget of 1 ms of CPU: every search runs out before its first arc (a budget of
+    # time-steps, the default, lets the first arc run: it may solve).
+    replanner = Replanner(oct8, seed=0, time_limit=1e-3, clock='cpu', spare_policy='keep')
     assert not replanner.exhausted(DEAD)                  # nothing asked yet
     live = live_agents(oct8.n_agents, DEAD)
     replanner.request(request(oct8, live[0]))
@@ -52,7 +53,7 @@ def test_a_set_is_given_up_only_once_every_agent_left_has_failed(oct8):
 
 
 def test_a_set_with_a_plan_or_an_attempt_left_is_not_given_up(oct8):
-    replanner = Replanner(oct8, seed=0, time_limit=30.0)
+    replanner = Replanner(oct8, seed=0, time_limit=3000.0)
     live = live_agents(oct8.n_agents, DEAD)
     replanner.request(request(oct8, live[0]))
     assert [r['status'] for r, _, _ in replanner.run()] == ['published']
@@ -60,7 +61,7 @@ def test_a_set_with_a_plan_or_an_attempt_left_is_not_given_up(oct8):
         replanner.request(request(oct8, i))              # answered by that plan
     assert replanner.run() == [] and not replanner.exhausted(DEAD)
     # Without retry the first attempt is final, so its failure gives the set up at once.
-    once = Replanner(oct8, seed=0, time_limit=1e-3, retry=False)
+    once = Replanner(oct8, seed=0, time_limit=1e-3, clock='cpu', retry=False)
     once.request(request(oct8, live[0]))
     once.request(request(oct8, live[1]))
     assert [r['status'] for r, _, _ in once.run()] == ['failed'] and once.exhausted(DEAD)
@@ -86,7 +87,7 @@ def test_the_failure_message_round_trips_and_rejects_what_is_malformed():
 def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     """Only 'retire_on_stall' plans a stall; under 'keep' it fails at once, as its own set."""
     live = live_agents(oct8.n_agents, DEAD)
-    keep = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='keep')
+    keep = Replanner(oct8, seed=0, time_limit=3000.0, spare_policy='keep')
     stall = ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration, stalled=True)
     keep.request(stall)
     (record, _, plan), = keep.run()
@@ -96,7 +97,7 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     keep.request(request(oct8, live[0]))                 # the death's request: its own key
     assert [r['status'] for r, _, _ in keep.run()] == ['published']
 
-    adaptive = Replanner(oct8, seed=0, time_limit=30.0, spare_policy='retire_on_stall')
+    adaptive = Replanner(oct8, seed=0, time_limit=3000.0, spare_policy='retire_on_stall')
     adaptive.request(stall)
     (record, planned, plan), = adaptive.run()
     # The spares of the stalled start are retired: the plan is for its six carriers.
@@ -109,7 +110,8 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
 
 def test_retire_on_stall_keeps_the_spares_after_a_death(oct8):
     live = live_agents(oct8.n_agents, DEAD)
-    adaptive = Replanner(oct8, seed=0, time_limit=1e-3, spare_policy='retire_on_stall')
+    adaptive = Replanner(oct8, seed=0, time_limit=1e-3, clock='cpu',
+                         spare_policy='retire_on_stall')
     for i in live:
         adaptive.request(request(oct8, i))
     done = [r for r, _, _ in adaptive.run()]
@@ -141,7 +143,7 @@ def test_only_the_failure_for_the_swarms_own_set_ends_the_run(oct8):
 def test_in_process_a_swarm_that_gets_no_plan_ends_the_run_at_once(oct8):
     plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
     run = run_inprocess(oct8, plan, seed=3, kills={2: 12}, max_steps=200,
-                        replanner=Replanner(oct8, 3, time_limit=1e-3))
+                        replanner=Replanner(oct8, 3, time_limit=1e-3, clock='cpu'))
     assert run.summary['reached'] is False and run.summary['reason'] == 'no_plan'
     assert run.summary['no_plan'] == [2]
     replans = [e for e in run.events if e['event'] == 'replan']

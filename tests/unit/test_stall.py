@@ -81,7 +81,7 @@ def plan_into_the_wall(plan: Waypoints, dy: float = 0.9) -> Waypoints:
 
 def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8):
     scenario, plan = oct8
-    replanner = Replanner(scenario, 3, time_limit=60.0, spare_policy='retire_on_stall')
+    replanner = Replanner(scenario, 3, time_limit=2000.0, spare_policy='retire_on_stall')
     run = run_inprocess(scenario, plan_into_the_wall(plan), seed=3, replanner=replanner,
                         stall_turns=30)
     stalls = [e for e in run.events if e['event'] == 'stalled']
@@ -97,7 +97,7 @@ def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8
     # Under 'keep' the same stall gets its answer, a failure, and the swarm stays stalled.
     kept = run_inprocess(scenario, plan_into_the_wall(plan), seed=3,
                          max_steps=replan['step'] + 20,
-                         replanner=Replanner(scenario, 3, time_limit=60.0, spare_policy='keep'),
+                         replanner=Replanner(scenario, 3, time_limit=2000.0, spare_policy='keep'),
                          stall_turns=30)
     failed = [e for e in kept.events if e['event'] == 'replan']
     asked = {e['agent'] for e in kept.events if e['event'] == 'stalled'}
@@ -113,7 +113,7 @@ def test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stand
     scenario = load_scenario(DATA / 'short6.yaml')
     wall = plan_into_the_wall(plan_waypoints(scenario, seed=0, time_limit=60.0), dy=0.5)
     run = run_inprocess(scenario, wall, seed=3, stall_turns=30,
-                        replanner=Replanner(scenario, 3, time_limit=60.0))
+                        replanner=Replanner(scenario, 3, time_limit=2000.0))
     stalls = [e for e in run.events if e['event'] == 'stalled']
     replans = [e for e in run.events if e['event'] == 'replan']
     assert stalls and replans and all(e['stalled'] for e in replans)
@@ -123,5 +123,5 @@ def test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stand
     assert run.summary['reached'], run.summary
     # Refused (the policy 'keep'), the six stay stalled against the wall.
     kept = run_inprocess(scenario, wall, seed=3, stall_turns=30, max_steps=run.summary['steps'],
-                         replanner=Replanner(scenario, 3, time_limit=60.0, spare_policy='keep'))
+                         replanner=Replanner(scenario, 3, time_limit=2000.0, spare_policy='keep'))
     assert not kept.summary['reached']
