@@ -549,14 +549,16 @@ class Roadmap:
             # Check from both ends alternately (Lazy PRM): failures near the goal show early.
             order = [pairs[k // 2] if k % 2 == 0 else pairs[-1 - k // 2]
                      for k in range(len(pairs))]
-            for a, b in order:
+            for k, (a, b) in enumerate(order):
                 arc = self.connect(a, b, rng)
                 if not arc.success:
                     del edges[(a, b)]
                     ok = False
                     break
                 edges[(a, b)] = max(arc.length, 1e-9)
-                if clock() - t0 > budget:
+                # Out of budget with arcs of the path left to check: stop here. A path whose
+                # last arc ran past the budget is verified, and returned.
+                if k < len(order) - 1 and clock() - t0 > budget:
                     self._cut_off = (edges, path)
                     return None
             if ok:

@@ -137,8 +137,9 @@ def test_when_every_replan_fails_the_run_ends_saying_so(oct8, oct8_plan, domain_
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(oct8_plan), '--max-steps', '200', '--fault', 'kill:2@12',
                           '--liveness-timeout', '1', '--turn-timeout', '3',
-                          '--replan-time-limit', '0.001', '--replan-clock', 'cpu')
-    # (no search can succeed in 1 ms of CPU; a budget of time-steps lets its first arc run)
+                          '--replan-time-limit', '1e-9', '--replan-clock', 'cpu')
+    # (every search has spent 1 ns of CPU before its first arc; a budget of time-steps lets
+    # the first arc run, and it may give a plan)
     assert result.returncode == 1, result.stderr[-3000:]
     report = read_report(out, result)
     assert report['reached'] is False and report['reason'] == 'no_plan'

@@ -98,6 +98,18 @@ def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(uncut, fraction: f
         Roadmap(planner, sc.field).resume(rng)
 
 
+def test_a_path_whose_last_arc_runs_past_the_budget_is_returned(uncut) -> None:
+    # One time-step short of the uncut search's: the arc that completes the path ends past
+    # the budget; the path is verified, so it is the answer (not a cut-off to resume).
+    sc, planner, c0, cf, whole, uncut = uncut
+    rm = Roadmap(planner, sc.field,
+                 config=RoadmapConfig(time_limit=whole.rounds - 1, clock='steps'))
+    result = rm.plan(c0, cf, np.random.default_rng(1))
+    assert result.solved, result.reason
+    assert rm.rounds == whole.rounds and list(rm.arcs) == list(whole.arcs)
+    assert all(np.array_equal(a.c, b.c) for a, b in zip(result.path, uncut.path))
+
+
 @pytest.mark.parametrize('batch', [1, 4])
 def test_the_road_map_grows_by_its_batch(batch: int) -> None:
     # A blocked straight line: the PRM baseline must grow; every growth asks for one batch.

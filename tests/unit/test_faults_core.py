@@ -583,7 +583,8 @@ def test_an_attempt_after_one_out_of_time_goes_on_with_its_search(oct8):
     # to solve: the second attempt goes on with the first's search (its start, road map and
     # randomness) instead of starting its own from nothing (fig4, kill 2@40, seed 3: seven
     # attempts of 120 s from nothing each failed, where one search solved in 426 s).
-    replanner = Replanner(oct8, seed=0, time_limit=0.3, order='arrival')
+    # (1 ns of CPU: spent before the first arc, where a budget of time-steps lets it run.)
+    replanner = Replanner(oct8, seed=0, time_limit=1e-9, clock='cpu', order='arrival')
     replanner.request(tilted_request(oct8, 0, 2.0))
     first, _, _ = replanner.attempt(replanner.next_request())
     assert first['status'] == 'failed' and 'time limit' in first['error']

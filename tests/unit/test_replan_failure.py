@@ -19,6 +19,9 @@ from swarm_sim.world import SimWorld
 
 DATA = Path(__file__).resolve().parent.parent / 'data'
 DEAD = (3,)
+#: A budget that every search has spent before its first arc (1 ns of CPU: a budget of
+#: time-steps, the default, lets the first arc run, and it may give a plan).
+SPENT = {'time_limit': 1e-9, 'clock': 'cpu'}
 
 
 @pytest.fixture(scope='module')
@@ -35,9 +38,7 @@ def request(scenario, requester: int, degrees: float = 2.0) -> ReplanRequest:
 
 
 def test_a_set_is_given_up_only_once_every_agent_left_has_failed(oct8):
-    # A budget of 1 ms of CPU: every search runs out before its first arc (a budget of
-    # time-steps, the default, lets the first arc run: it may solve).
-    replanner = Replanner(oct8, seed=0, time_limit=1e-3, clock='cpu', spare_policy='keep')
+    replanner = Replanner(oct8, seed=0, **SPENT, spare_policy='keep')
     assert not replanner.exhausted(DEAD)                  # nothing asked yet
     live = live_agents(oct8.n_agents, DEAD)
     replanner.request(request(oct8, live[0]))
@@ -61,7 +62,7 @@ def test_a_set_with_a_plan_or_an_attempt_left_is_not_given_up(oct8):
         replanner.request(request(oct8, i))              # answered by that plan
     assert replanner.run() == [] and not replanner.exhausted(DEAD)
     # Without retry the first attempt is final, so its failure gives the set up at once.
-    once = Replanner(oct8, seed=0, time_limit=1e-3, clock='cpu', retry=False)
+    once = Replanner(oct8, seed=0, **SPENT, retry=False)
     once.request(request(oct8, live[0]))
     once.request(request(oct8, live[1]))
     assert [r['status'] for r, _, _ in once.run()] == ['failed'] and once.exhausted(DEAD)
@@ -110,7 +111,7 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
 
 def test_retire_on_stall_keeps_the_spares_after_a_death(oct8):
     live = live_agents(oct8.n_agents, DEAD)
-    adaptive = Replanner(oct8, seed=0, time_limit=1e-3, clock='cpu',
+    adaptive = Replanner(oct8, seed=0, **SPENT,
                          spare_policy='retire_on_stall')
     for i in live:
         adaptive.request(request(oct8, i))
@@ -143,7 +144,7 @@ def test_only_the_failure_for_the_swarms_own_set_ends_the_run(oct8):
 def test_in_process_a_swarm_that_gets_no_plan_ends_the_run_at_once(oct8):
     plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
     run = run_inprocess(oct8, plan, seed=3, kills={2: 12}, max_steps=200,
-                        replanner=Replanner(oct8, 3, time_limit=1e-3, clock='cpu'))
+                        replanner=Replanner(oct8, 3, **SPENT))
     assert run.summary['reached'] is False and run.summary['reason'] == 'no_plan'
     assert run.summary['no_plan'] == [2]
     replans = [e for e in run.events if e['event'] == 'replan']
