@@ -494,7 +494,7 @@ class Roadmap:
                 out.candidate_edges = edges
                 return out
             if clock() - k0 > budget:
-                out = result(False, f'time limit ({budget:.3g} '
+                out = result(False, f'time limit ({budget:g} '
                              f'{_UNITS[self.config.clock]}) reached')
                 out.candidate_edges = edges
                 return out

@@ -80,7 +80,7 @@ def test_a_query_out_of_time_goes_on_as_if_it_had_not_stopped(uncut, fraction: f
     rm = Roadmap(planner, sc.field, config=RoadmapConfig(time_limit=cut, clock='steps'))
     rng = np.random.default_rng(1)
     out = rm.plan(c0, cf, rng)
-    assert not out.solved and out.reason == f'time limit ({cut:.3g} time-steps) reached'
+    assert not out.solved and out.reason == f'time limit ({cut:g} time-steps) reached'
     assert cut < rm.rounds < whole.rounds          # it stopped past the budget, mid-search
     query, vertices, arcs = rm.query, len(rm.vertices), dict(rm.arcs)
     assert rm.vertices[query[0]] is c0 and rm.vertices[query[1]] is cf
