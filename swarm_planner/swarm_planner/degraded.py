@@ -359,19 +359,15 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
     (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as :func:`held_goal` does for
     the goal); ``time_limit`` (in the unit of ``clock``) is each query's budget.
     """
-    return Roadmap(planner, reduced.field, 'crawl', _side_sampler(start),
+    side = sides(start)
+    return Roadmap(planner, reduced.field, 'crawl',
+                   SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side))),
                    RoadmapConfig(time_limit=time_limit, clock=clock))
 
 
-def _side_sampler(state: CState) -> SamplerConfig:
-    """Return the sampler whose way-points keep every agent on its side in ``state``."""
-    side = sides(state)
-    return SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side)))
-
-
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
-                   rng: np.random.Generator, time_limit: float, clock: str = REPLAN_CLOCK,
-                   roadmap: Roadmap | None = None) -> tuple[Arc | None, PlanResult]:
+                   rng: np.random.Generator, time_limit: float, clock: str = REPLAN_CLOCK
+                   ) -> tuple[Arc | None, PlanResult, Roadmap | None]:
     """Run Swarm-CPRM from ``start``, levelled first if it lies beyond a bound.
 
     After a carrier's death the load sinks onto a free rod and tilts (fig4, kill 2@40: six
@@ -381,10 +377,7 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     planner (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt
     that never makes a violated bound worse, every configuration checked), and the road map
     plans from where that ends; the checks and the bounds are the road map's own. Its
-    way-points keep every agent's side (:func:`replan_roadmap`). ``roadmap``, if given (an
-    empty one of ``planner``'s, made by :func:`replan_roadmap`), is the one searched, unless
-    its sides are not the levelled start's; its :attr:`~swarm_planner.cprm.Roadmap.query`
-    tells whether it was.
+    way-points keep every agent's side where the levelling left it (:func:`replan_roadmap`).
 
     Returns
     -------
@@ -393,6 +386,9 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     result : PlanResult
         The road map's, from the end of ``leg`` (or ``start``) to the held goal
         (:func:`held_goal`); unsolved with the leg's reason if the leg failed.
+    roadmap : Roadmap or None
+        The road map searched (:meth:`~swarm_planner.cprm.Roadmap.resume` goes on with it),
+        None if the leg failed.
     """
     leg = None
     if planner.violation(start) in RECOVERABLE:
@@ -400,12 +396,10 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
         if not leg.success:
             why = (planner.violation(start, bounds=planner.relaxed_bounds(start))
                    or leg.reason)
-            return leg, PlanResult(False, f'the start could not be levelled ({why})')
+            return leg, PlanResult(False, f'the start could not be levelled ({why})'), None
     first = start if leg is None else leg.states[-1]
-    if (roadmap is None or roadmap.planner is not planner
-            or roadmap.sampler != _side_sampler(first)):
-        roadmap = replan_roadmap(planner, reduced, first, time_limit, clock)
-    return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng, time_limit)
+    roadmap = replan_roadmap(planner, reduced, first, time_limit, clock)
+    return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng), roadmap
 
 
 @dataclass
@@ -692,13 +686,12 @@ class Replanner:
             search = last
         else:
             rng = np.random.default_rng(seed)
-            roadmap = replan_roadmap(planner, reduced, start, self.time_limit, self.clock)
-            leg, result = level_and_plan(planner, reduced, start, rng, self.time_limit,
-                                         self.clock, roadmap)
+            leg, result, roadmap = level_and_plan(planner, reduced, start, rng,
+                                                  self.time_limit, self.clock)
             search = Search(record['requester'], record.get('margins', {}), start, leg,
                             roadmap, rng, result)
         record['vertices'] = search.result.vertices
-        record['time_steps'] = search.roadmap.rounds
+        record['time_steps'] = 0 if search.roadmap is None else search.roadmap.rounds
         if search.resumable and search.budgets <= RESUMES:
             self._timed_out[key] = search
         return search.waypoints(reduced.name, record)

@@ -430,10 +430,12 @@ def test_a_start_beyond_the_tilt_bound_is_levelled_then_planned(oct8, agent):
     refused = roadmap.plan(settled, held_goal(small, reduced, settled),
                            np.random.default_rng(0))
     assert not refused.solved and 'not admissible (tilt)' in refused.reason
-    leg, result = level_and_plan(small, reduced, settled, np.random.default_rng(1), 30.0,
-                                 'cpu')
+    leg, result, searched = level_and_plan(small, reduced, settled, np.random.default_rng(1),
+                                           30.0, 'cpu')
     check_levelling(small, leg)
     assert result.solved and result.path[0] is leg.states[-1]
+    # The road map returned is the one searched, from the leg's end (a resume goes on with it).
+    assert searched.vertices[searched.query[0]] is leg.states[-1] and searched.rounds > 0
     v = verify_path(small, result.path)
     assert v['tilt_violations'] == 0 and v['collisions'] == 0 and v['phi_violations'] == 0
     assert v['carriers_not_six'] == 0 and v['free_rod_violations'] == 0
