@@ -249,7 +249,9 @@ RESUMES = 1
 #: - ``'keep'``: every live agent takes part; the plan is for all of them (one rod, or more,
 #:   free), and which rods carry is, in each agent's belief, a guess on the estimates.
 #: - ``'retire'``: the spares are retired: the plan is for the six carriers of the start, and
-#:   a spare lets go of its rod for good and parks where it stands (:func:`retired_agents`).
+#:   a spare lets go of its rod for good and parks where it stands (:func:`retired_agents`;
+#:   a rod that carries in the truth only once a free rod takes the load over,
+#:   :meth:`swarm_sim.faults.FaultWorld.retire`).
 #:   Six agents, six carrying rods: every belief agrees with the truth on which rods carry.
 #:   The swarm has no spare left then: a further carrier's death leaves five (the load
 #:   falls).
@@ -282,10 +284,11 @@ def _slackest(state: CState, live: Sequence[int], free: Sequence[int]) -> int:
     """Return the agent of ``free`` whose rod the belief ``state`` holds longest beyond L.
 
     A stall retires one spare at a time, this one: the belief's carrying set is a guess on
-    the estimates, and a spare that carries in the truth lets the load down when it lets
-    go. fig4 without a fault, seed 4: the two spares of the stalled belief held their rods
-    0.7 and 9.3 mm beyond L; in the truth the second carried and the first's neighbour did
-    not, and with both let go the load fell (docs/RESULTS.md, faults, "Session 10").
+    the estimates, and a spare that carries in the truth parks under the load, holding its
+    rod till a free rod takes over (:meth:`swarm_sim.faults.FaultWorld.retire`; before
+    session 14 it let go, and the load fell). fig4 without a fault, seed 4: the two spares
+    of the stalled belief held their rods 0.7 and 9.3 mm beyond L; in the truth the second
+    carried and the first's neighbour did not (docs/RESULTS.md, faults, "Session 10").
     """
     lengths = state.rod_lengths
     return max(free, key=lambda j: (lengths[list(live).index(j)], -j))

@@ -230,7 +230,11 @@ class FaultWorld:
     one without this wrapper). :meth:`kill` applies :mod:`swarm_planner.degraded`'s release
     to the truth: a new world over the live agents, starting from the true configuration,
     drawing from the same generator. :meth:`retire` does the same for an agent that a re-plan
-    leaves out (``live`` is then the agents neither dead nor retired).
+    leaves out (``live`` is then the agents neither dead nor retired), but for a rod that
+    carries and that no free rod can take over from: it is let go of only when that leaves
+    the load held, as any release (:meth:`swarm_sim.load.LoadSim.release`'s ``'blocked'``).
+    Till then the retiree parks with its rod in the mechanism (:attr:`holding`): no turns, no
+    beacon, its rod under the load as the others move it.
 
     Parameters
     ----------
@@ -244,8 +248,11 @@ class FaultWorld:
         self.n = world.n
         self.live = list(range(self.n))
         self.dead: dict[int, dict] = {}        #: agent -> {'step', 'carried', 'position'}
-        #: Agents retired by a re-plan (alive, out of the mechanism), like :attr:`dead`.
+        #: Agents retired by a re-plan (alive, out of the swarm), like :attr:`dead`.
         self.retired: dict[int, dict] = {}
+        #: The retired whose rods still carry (:meth:`retire`): in the mechanism, not in
+        #: :attr:`live`.
+        self.holding: list[int] = []
         self.bodies = np.zeros((self.n, 2))
         self.takeovers = 0
         self.fallen = ''                        #: why the load fell (empty: it did not)
@@ -262,6 +269,8 @@ class FaultWorld:
         ValueError
             ``agent`` is unknown or no longer takes part (dead or retired).
         """
+        if agent not in self.live:
+            raise ValueError(f'agent {agent} is not alive')
         self._release(agent, self.dead, detected_by=detected_by)
 
     def retire(self, agent: int) -> None:
@@ -269,36 +278,65 @@ class FaultWorld:
 
         The physics of a death (:mod:`swarm_planner.degraded`'s ``SPARE_POLICIES``): its rod
         leaves the mechanism, its body stays as an obstacle, its beacon goes dark; it is
-        reported apart from the deaths (``retired``).
+        reported apart from the deaths (``retired``). But a rod that carries is let go of
+        only when a free rod takes the load over, as any release is: till then the retiree
+        parks holding it (:attr:`holding`; :meth:`end_step` lets go as soon as it can). The
+        re-plan's retiree is a guess on the estimates: fig4, kill 2@40, seed 0 retired a
+        carrier with no free rod in reach, and the load fell (docs/RESULTS.md, faults).
 
         Raises
         ------
         ValueError
             ``agent`` is unknown or no longer takes part.
         """
-        self._release(agent, self.retired)
-
-    def _release(self, agent: int, table: dict[int, dict], **more: str) -> None:
         if agent not in self.live:
             raise ValueError(f'agent {agent} is not alive')
+        agents = self.agents()
+        self.retired[agent] = {'step': self.world.k, 'carried': bool(self.carrying()[agent]),
+                               'position': agents[agent].tolist(), 'let_go': None}
+        self.live = [i for i in self.live if i != agent]
+        self.holding.append(agent)
+        self._let_go()
+
+    def _let_go(self) -> None:
+        """Let the holding retirees go whose rods a free rod takes over (or that are free)."""
+        for agent in list(self.holding):
+            if self._release(agent, hold=True):
+                self.holding.remove(agent)
+                self.retired[agent]['let_go'] = self.world.k
+
+    def _release(self, agent: int, table: dict[int, dict] | None = None, hold: bool = False,
+                 **more: str) -> bool:
+        """Take ``agent``'s rod out of the mechanism; tell whether it was.
+
+        ``table`` gets the agent's record (a death's). Where no load pose holds without the
+        rod the load falls, or, with ``hold``, the rod stays (False).
+        """
         agents, pose, carrying = self.agents(), self.world.load_pose(), self.carrying()
-        table[agent] = {'step': self.world.k, 'carried': bool(carrying[agent]),
-                        'position': agents[agent].tolist(), **more}
-        self.bodies[agent] = agents[agent]
-        out = {**self.dead, **self.retired}
+        if table is not None:
+            table[agent] = {'step': self.world.k, 'carried': bool(carrying[agent]),
+                            'position': agents[agent].tolist(), **more}
+        out = {*self.dead, *self.retired} - set(self.holding) | {agent}
         try:
             reduced = reduce(self.scenario, out, agents, pose)[0]
             world = SimWorld(reduced, self.world.rng)
         except (DegradedError, MoveError, LoadMoveError) as err:
-            self.fallen = str(err)   # the run ends here: the world stays as it was
-            return
+            if not hold:
+                self.fallen = str(err)   # the run ends here: the world stays as it was
+            return False
+        self.bodies[agent] = agents[agent]
         for name in ('k', 'switches', 'path_length', 'fix_rng'):
             setattr(world, name, getattr(self.world, name))
         world.blocked = dict(self.world.blocked)
         if carrying[agent]:
             self.takeovers += 1
         self.world = world
-        self.live = live_agents(self.n, out)
+        self.live = [i for i in live_agents(self.n, out) if i not in self.holding]
+        return True
+
+    def _inside(self) -> list[int]:
+        """Return the agents in the mechanism (the wrapped world's, in order): live or holding."""
+        return sorted([*self.live, *self.holding])
 
     # --- the time-step, in the full swarm's ids -----------------------------------------------
 
@@ -312,29 +350,36 @@ class FaultWorld:
         z = self.world.bearings(stamp_ns)
         if len(self.live) == self.n:
             return dict(enumerate(z))
-        ids = np.array(self.live)
-        return {ids[r]: Bearings(int(ids[r]), ids[b.peer_ids], b.angles, b.stamp_ns)
-                for r, b in enumerate(z)}
+        ids = np.array(self._inside())
+        out = {}
+        for r, b in enumerate(z):
+            if ids[r] in self.live:
+                seen = np.isin(ids[b.peer_ids], self.live)
+                out[int(ids[r])] = Bearings(int(ids[r]), ids[b.peer_ids][seen], b.angles[seen],
+                                            b.stamp_ns)
+        return out
 
     def fix(self, agent: int, stamp_ns: int) -> PositionFix | None:
         """Agent ``agent``'s position fix now (:meth:`SimWorld.fix`), in the full swarm's ids."""
         if agent not in self.live:
             return None
-        fix = self.world.fix(self.live.index(agent), stamp_ns)
+        fix = self.world.fix(self._inside().index(agent), stamp_ns)
         return None if fix is None else PositionFix(agent, fix.position, fix.stamp_ns)
 
     def turn_order(self) -> list[int]:
         """Draw this time-step's random order of the live agents' turns (Sec. VII)."""
-        return [self.live[r] for r in self.world.turn_order()]
+        inside = self._inside()
+        return [inside[r] for r in self.world.turn_order() if inside[r] in self.live]
 
     def apply(self, agent: int, delta: ArrayLike | None, release: bool = False
               ) -> NDArray[np.float64]:
         """Apply a live agent's commanded step (letting go first if told); return d_i [m]."""
-        return self.world.apply(self.live.index(agent), delta, release)
+        return self.world.apply(self._inside().index(agent), delta, release)
 
     def end_step(self) -> None:
-        """Close the time-step."""
+        """Close the time-step; a holding retiree lets go if it can now (:meth:`retire`)."""
         self.world.end_step()
+        self._let_go()
 
     def reached(self) -> bool:
         """Tell whether the load is at the goal (never once it fell)."""
@@ -345,7 +390,7 @@ class FaultWorld:
     def agents(self) -> NDArray[np.float64]:
         """Every agent's true position (N, 2) [m]; the dead where they stopped."""
         x = self.bodies.copy()
-        x[self.live] = self.world.configuration().agents
+        x[self._inside()] = self.world.configuration().agents
         return x
 
     def load_pose(self) -> LoadPose:
@@ -355,12 +400,12 @@ class FaultWorld:
     def carrying(self) -> NDArray[np.bool_]:
         """Which rods carry (N,); a dead agent's never."""
         mask = np.zeros(self.n, bool)
-        mask[self.live] = self.world.carrying()
+        mask[self._inside()] = self.world.carrying()
         return mask
 
     def configuration(self) -> Configuration:
         """Return the full swarm's c (Eq. 5); the dead agents' nodes move with the load."""
-        if len(self.live) == self.n:
+        if len(self._inside()) == self.n:
             return self.world.configuration()
         return Configuration.from_pose(self.scenario.platform, self.load_pose(), self.agents())
 

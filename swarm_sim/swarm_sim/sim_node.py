@@ -292,10 +292,11 @@ class SimNode(Node):
             self.world.retire(i)
         else:
             self.world.kill(i, why)
+        rod = ('it holds its rod till a free rod takes the load over'
+               if i in self.world.holding else 'its rod is released')
         self.get_logger().warning(
             f'agent {i} {"retired" if why == "retired" else "died"} at step {self.world.k} '
-            f'({why}): its rod is released, '
-            f'{len(self.world.live)} agents carry on' + (
+            f'({why}): {rod}, {len(self.world.live)} agents carry on' + (
                 f'; the load fell: {self.world.fallen}' if self.world.fallen else ''))
         if self.world.fallen:
             self._finish()

@@ -712,6 +712,43 @@ def test_a_retired_agent_lets_go_and_parks_and_the_load_stays_on_the_six(oct8):
     assert world.fallen
 
 
+def test_a_retired_carrier_holds_its_rod_till_a_free_rod_takes_the_load_over(oct8):
+    # The re-plan's retiree is a guess on the estimates, and may carry in the truth: its rod
+    # is let go of only when that leaves the load held (fig4, kill 2@40, seed 0: the load
+    # fell there). Agent 0 carries, and agent 5's free rod cannot take over from it here.
+    world = FaultWorld(SimWorld(oct8, np.random.default_rng(1)))
+    world.kill(2, 'test')
+    carrying, pose, where = world.carrying(), world.load_pose(), world.agents()[0].copy()
+    assert carrying[0] and not carrying[5]
+    world.retire(0)
+    assert not world.fallen and world.holding == [0] and world.takeovers == 0
+    assert world.live == [1, 3, 4, 5, 6, 7] and world.summary()['retired']['0']['let_go'] is None
+    np.testing.assert_array_equal(world.carrying(), carrying)
+    np.testing.assert_allclose(world.load_pose().position, pose.position, atol=1e-12)
+    with pytest.raises(ValueError):
+        world.retire(0)
+    # It takes no turns and goes dark; the others move the load off its rod (along +y).
+    while world.holding and world.k < 30:
+        z = world.bearings(world.k)
+        assert sorted(z) == world.live and all(0 not in b.peer_ids for b in z.values())
+        assert 0 not in world.turn_order()
+        step(world, {i: np.array([0.0, 0.01]) for i in world.live})
+    assert world.holding == [] and not world.fallen
+    assert world.summary()['retired']['0']['let_go'] == world.k > 0
+    assert not world.carrying()[0] and world.carrying().sum() == 6
+    np.testing.assert_array_equal(world.agents()[0], where)
+
+
+def test_a_retired_carrier_with_no_free_rod_left_holds_it_and_the_load_stays_up(oct8):
+    world = FaultWorld(SimWorld(oct8, np.random.default_rng(1)))
+    world.kill(2, 'test')
+    world.kill(5, 'test')                       # six left, all carry
+    world.retire(0)
+    assert not world.fallen and world.holding == [0] and world.carrying().sum() == 6
+    step(world, {i: np.array([0.0, 0.01]) for i in world.live})
+    assert world.holding == [0] and world.carrying()[0] and not world.fallen
+
+
 def test_which_agents_a_replan_retires():
     live = [0, 1, 3, 4, 5, 6, 7]
     assert retired_agents(live, (0, 1, 3, 4, 6, 7)) == (5,)
