@@ -271,7 +271,10 @@ class FaultWorld:
         """
         if agent not in self.live:
             raise ValueError(f'agent {agent} is not alive')
-        self._release(agent, self.dead, detected_by=detected_by)
+        self.dead[agent] = {'step': self.world.k, 'carried': bool(self.carrying()[agent]),
+                            'position': self.agents()[agent].tolist(),
+                            'detected_by': detected_by}
+        self.fallen = self._take_out(agent)   # the run ends if the load fell
 
     def retire(self, agent: int) -> None:
         """Agent ``agent`` is retired by a re-plan: it lets go of its rod and parks.
@@ -301,29 +304,22 @@ class FaultWorld:
     def _let_go(self) -> None:
         """Let the holding retirees go whose rods a free rod takes over (or that are free)."""
         for agent in list(self.holding):
-            if self._release(agent, hold=True):
+            if not self._take_out(agent):
                 self.holding.remove(agent)
                 self.retired[agent]['let_go'] = self.world.k
 
-    def _release(self, agent: int, table: dict[int, dict] | None = None, hold: bool = False,
-                 **more: str) -> bool:
-        """Take ``agent``'s rod out of the mechanism; tell whether it was.
+    def _take_out(self, agent: int) -> str:
+        """Take ``agent``'s rod out of the mechanism; return '' or why no load pose holds.
 
-        ``table`` gets the agent's record (a death's). Where no load pose holds without the
-        rod the load falls, or, with ``hold``, the rod stays (False).
+        On failure the world stays as it was (the rod in it).
         """
         agents, pose, carrying = self.agents(), self.world.load_pose(), self.carrying()
-        if table is not None:
-            table[agent] = {'step': self.world.k, 'carried': bool(carrying[agent]),
-                            'position': agents[agent].tolist(), **more}
         out = {*self.dead, *self.retired} - set(self.holding) | {agent}
         try:
             reduced = reduce(self.scenario, out, agents, pose)[0]
             world = SimWorld(reduced, self.world.rng)
         except (DegradedError, MoveError, LoadMoveError) as err:
-            if not hold:
-                self.fallen = str(err)   # the run ends here: the world stays as it was
-            return False
+            return str(err)
         self.bodies[agent] = agents[agent]
         for name in ('k', 'switches', 'path_length', 'fix_rng'):
             setattr(world, name, getattr(self.world, name))
@@ -332,7 +328,7 @@ class FaultWorld:
             self.takeovers += 1
         self.world = world
         self.live = [i for i in live_agents(self.n, out) if i not in self.holding]
-        return True
+        return ''
 
     def _inside(self) -> list[int]:
         """Return the agents in the mechanism (the wrapped world's, in order): live or holding."""
