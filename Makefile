@@ -1,10 +1,12 @@
 # SwarmCarry: `make demo` runs the main job, `make test` runs every check.
-# Both create .venv from requirements.txt when it is missing (and only then).
+# Both create .venv when it is missing and install requirements.txt into it whenever that
+# file changed since the last install.
 
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 PACKAGES := swarm_msgs_py swarm_planner swarm_agent swarm_sim
+REQUIREMENTS := $(VENV)/.requirements-installed
 # The editable installs are redone when a package's setup.py (its entry points) changes.
 STAMP := $(VENV)/.swarmcarry-installed
 
@@ -12,9 +14,12 @@ STAMP := $(VENV)/.swarmcarry-installed
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -r requirements.txt
 
-$(STAMP): $(PY) $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg)
+$(REQUIREMENTS): requirements.txt | $(PY)
+	$(PY) -m pip install --quiet -r requirements.txt
+	touch $(REQUIREMENTS)
+
+$(STAMP): $(REQUIREMENTS) $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg)
 	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PACKAGES),-e $(p))
 	touch $(STAMP)
 
@@ -32,8 +37,11 @@ demo: $(STAMP)
 figures: $(STAMP)
 	$(VENV)/bin/paper_figures --seed $(SEED) --out runs/figures-seed$(SEED)-$$(date +%Y%m%d-%H%M%S)
 
+# The unit tests on every core (pytest-xdist), then the integration tests one at a time: they
+# start node processes that keep wall-clock deadlines, so they get the machine to themselves.
 test: $(STAMP) lint
-	$(PY) -m pytest
+	$(PY) -m pytest tests/unit -n auto
+	$(PY) -m pytest tests/integration
 
 lint: $(STAMP)
 	$(PY) -m flake8 $(PACKAGES) tests bench
