@@ -247,7 +247,8 @@ class FaultWorld:
         self.scenario = world.scenario
         self.n = world.n
         self.live = list(range(self.n))
-        self.dead: dict[int, dict] = {}        #: agent -> {'step', 'carried', 'position'}
+        #: agent -> {'step', 'carried', 'position', 'detected_by'} (:meth:`_record`).
+        self.dead: dict[int, dict] = {}
         #: Agents retired by a re-plan (alive, out of the swarm), like :attr:`dead`.
         self.retired: dict[int, dict] = {}
         #: The retired whose rods still carry (:meth:`retire`): in the mechanism, not in
@@ -269,11 +270,7 @@ class FaultWorld:
         ValueError
             ``agent`` is unknown or no longer takes part (dead or retired).
         """
-        if agent not in self.live:
-            raise ValueError(f'agent {agent} is not alive')
-        self.dead[agent] = {'step': self.world.k, 'carried': bool(self.carrying()[agent]),
-                            'position': self.agents()[agent].tolist(),
-                            'detected_by': detected_by}
+        self.dead[agent] = self._record(agent, detected_by=detected_by)
         self.fallen = self._take_out(agent)   # the run ends if the load fell
 
     def retire(self, agent: int) -> None:
@@ -292,14 +289,23 @@ class FaultWorld:
         ValueError
             ``agent`` is unknown or no longer takes part.
         """
-        if agent not in self.live:
-            raise ValueError(f'agent {agent} is not alive')
-        agents = self.agents()
-        self.retired[agent] = {'step': self.world.k, 'carried': bool(self.carrying()[agent]),
-                               'position': agents[agent].tolist(), 'let_go': None}
+        self.retired[agent] = self._record(agent, let_go=None)
         self.live = [i for i in self.live if i != agent]
         self.holding.append(agent)
         self._let_go()
+
+    def _record(self, agent: int, **extra: object) -> dict:
+        """Return a live agent's record as it leaves: step, whether it carried, where it is.
+
+        Raises
+        ------
+        ValueError
+            ``agent`` is unknown or no longer takes part (dead or retired).
+        """
+        if agent not in self.live:
+            raise ValueError(f'agent {agent} is not alive')
+        return {'step': self.world.k, 'carried': bool(self.carrying()[agent]),
+                'position': self.agents()[agent].tolist(), **extra}
 
     def _let_go(self) -> None:
         """Let the holding retirees go whose rods a free rod takes over (or that are free)."""
