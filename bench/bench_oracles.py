@@ -226,12 +226,19 @@ def _rod_range(sigma_node: float, sigma_rod: float) -> None:
 
 def main() -> None:
     """Patch the oracle in, then run ``bench_faults.py inprocess`` with the other options."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0], add_help=False)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split('\n')[0],
+        epilog='Every other option is `bench_faults.py inprocess`\'s (--scenario, --plan, '
+        '--seeds, --kill, --max-steps, --json, ...). The oracles: this file\'s docstring.')
     parser.add_argument('oracle', choices=ORACLES)
-    parser.add_argument('--sigma-p', type=float, default=0.002)
-    parser.add_argument('--sigma-r', type=float, default=float(np.deg2rad(0.2)))
-    parser.add_argument('--sigma-node', type=float, default=0.002)
-    parser.add_argument('--sigma-rod', type=float, default=0.001)
+    parser.add_argument('--sigma-p', type=float, default=0.002,
+                        help='pose-sensor: the load position noise [m]')
+    parser.add_argument('--sigma-r', type=float, default=float(np.deg2rad(0.2)),
+                        help='pose-sensor: the load rotation noise [rad]')
+    parser.add_argument('--sigma-node', type=float, default=0.002,
+                        help='rod-range: the node position noise [m], a coordinate')
+    parser.add_argument('--sigma-rod', type=float, default=0.001,
+                        help='rod-range: the rod length noise [m]')
     args, rest = parser.parse_known_args()
     _hold_truth()
     if args.oracle == 'stall-truth':
