@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable, Iterator, List, Optional
+from typing import Callable, Iterator, List, NoReturn, Optional
 
 import pytest
 
@@ -178,12 +178,26 @@ def node_processes(domain_id: int, tmp_path: Path) -> Iterator[Callable[..., obj
             proc.stop(timeout=5.0)
 
 
+def _no_netns(reason: object) -> NoReturn:
+    """Skip: namespaces cannot be created here; fail with ``SWARMCARRY_REQUIRE_NETNS=1``."""
+    if os.environ.get('SWARMCARRY_REQUIRE_NETNS') == '1':
+        pytest.fail(f'network namespaces required but unavailable: {reason}')
+    pytest.skip(f'cannot create network namespaces here: {reason}')
+
+
+@pytest.fixture
+def no_netns() -> Callable[[object], NoReturn]:
+    """Return the call that skips (or, where namespaces are required, fails) saying why."""
+    return _no_netns
+
+
 @pytest.fixture
 def host_network() -> Iterator[Callable[[int], object]]:
     """Return ``make(hosts)`` -> :class:`swarm_sim.netns.HostNetwork`, deleted after the test.
 
     Skips with the reason where namespaces cannot be created here (not root, no ``ip``, no
-    kernel support); with ``SWARMCARRY_REQUIRE_NETNS=1`` that is a failure instead.
+    kernel support); with ``SWARMCARRY_REQUIRE_NETNS=1`` that is a failure instead
+    (:func:`_no_netns`).
     """
     from swarm_sim.netns import HostNetwork, NetnsUnavailable
     made: List[HostNetwork] = []
@@ -192,9 +206,7 @@ def host_network() -> Iterator[Callable[[int], object]]:
         try:
             network = HostNetwork(hosts)
         except NetnsUnavailable as err:
-            if os.environ.get('SWARMCARRY_REQUIRE_NETNS') == '1':
-                pytest.fail(f'network namespaces required but unavailable: {err}')
-            pytest.skip(f'cannot create network namespaces here: {err}')
+            _no_netns(err)
         made.append(network)
         return network
 

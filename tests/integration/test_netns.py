@@ -235,7 +235,7 @@ def test_topology_addresses_and_multicast_route(host_network: Callable) -> None:
     assert set(other.names).isdisjoint(network.names)
 
 
-def test_failure_in_the_block_deletes_everything(tmp_path: Path) -> None:
+def test_failure_in_the_block_deletes_everything(tmp_path: Path, no_netns: Callable) -> None:
     try:
         with HostNetwork(2) as network:
             names = network.exists()
@@ -243,7 +243,7 @@ def test_failure_in_the_block_deletes_everything(tmp_path: Path) -> None:
                                  domain_id=9, log_dir=tmp_path)
             raise KeyError('boom')
     except NetnsUnavailable as err:
-        pytest.skip(f'cannot create network namespaces here: {err}')
+        no_netns(err)
     except KeyError:
         pass
     assert len(names) == 3
@@ -263,7 +263,7 @@ network.close()
 
 
 @contextlib.contextmanager
-def _owner(tmp_path: Path) -> Iterator[tuple]:
+def _owner(tmp_path: Path, no_netns: Callable) -> Iterator[tuple]:
     """Start a process that owns a network; yield it and what it made; always reap it."""
     with open(tmp_path / 'owner.err', 'wb') as err:
         owner = subprocess.Popen([sys.executable, '-c', OWNER], stdin=subprocess.PIPE,
@@ -274,8 +274,7 @@ def _owner(tmp_path: Path) -> Iterator[tuple]:
             owner.wait(timeout=30)
             text = (tmp_path / 'owner.err').read_text()
             if 'NetnsUnavailable' in text:
-                pytest.skip('cannot create network namespaces here: '
-                            + text.strip().splitlines()[-1])
+                no_netns(text.strip().splitlines()[-1])
             pytest.fail(f'the owner failed: {text[-2000:]}')
         yield owner, json.loads(line)
     finally:
@@ -287,8 +286,8 @@ def _owner(tmp_path: Path) -> Iterator[tuple]:
         remove_stale()
 
 
-def test_sigterm_of_the_owner_deletes_everything(tmp_path: Path) -> None:
-    with _owner(tmp_path) as (owner, info):
+def test_sigterm_of_the_owner_deletes_everything(tmp_path: Path, no_netns: Callable) -> None:
+    with _owner(tmp_path, no_netns) as (owner, info):
         assert all((NETNS_DIR / n).exists() for n in info['names'])
         owner.send_signal(signal.SIGTERM)
         assert owner.wait(timeout=30) == 128 + signal.SIGTERM
@@ -296,8 +295,9 @@ def test_sigterm_of_the_owner_deletes_everything(tmp_path: Path) -> None:
         assert _gone(info['pid'])
 
 
-def test_remove_stale_cleans_up_after_a_sigkilled_owner(tmp_path: Path) -> None:
-    with _owner(tmp_path) as (owner, info):
+def test_remove_stale_cleans_up_after_a_sigkilled_owner(
+        tmp_path: Path, no_netns: Callable) -> None:
+    with _owner(tmp_path, no_netns) as (owner, info):
         owner.kill()  # no cleanup is possible: the namespaces and the node stay
         owner.wait(timeout=30)
         assert all((NETNS_DIR / n).exists() for n in info['names'])
@@ -312,14 +312,15 @@ def test_remove_stale_cleans_up_after_a_sigkilled_owner(tmp_path: Path) -> None:
         assert _gone(info['pid'])
 
 
-def test_run_on_hosts_places_each_command_on_its_host(tmp_path: Path, domain_id: int) -> None:
+def test_run_on_hosts_places_each_command_on_its_host(tmp_path: Path, domain_id: int,
+                                                      no_netns: Callable) -> None:
     sleeper = [sys.executable, '-c', 'import time; time.sleep(120)']
     try:
         run = run_on_hosts([[sleeper, sleeper], [sleeper], [sleeper]], domain_id=domain_id,
                            log_dir=tmp_path, names=[['sim', 'planner'], ['agent_0'],
                                                     ['agent_1']])
     except NetnsUnavailable as err:
-        pytest.skip(f'cannot create network namespaces here: {err}')
+        no_netns(err)
     with run:
         assert [[p.name for p in host] for host in run.processes] == [
             ['sim', 'planner'], ['agent_0'], ['agent_1']]
