@@ -67,6 +67,12 @@ class Truth:
     rng = np.random.default_rng(777)
 
 
+def _count_set(guess: np.ndarray, truth: np.ndarray) -> None:
+    """Count one carrying set held against the truth (``sets``; ``wrong``: a rod differs)."""
+    Truth.counts['sets'] += 1
+    Truth.counts['wrong'] += int(np.any(guess != truth))
+
+
 def _patch(owner: Any, name: str, make: Callable[[Callable], Callable]) -> None:
     setattr(owner, name, make(getattr(owner, name)))
 
@@ -137,8 +143,7 @@ def _sensed(core: agent_core.AgentCore, truth: np.ndarray, est: np.ndarray,
     order = [r for r in np.argsort(lengths) if r != core.i]
     guess = np.zeros(core.n, bool)
     guess[[core.i, *order[:5]] if truth[core.i] else order[:6]] = True
-    Truth.counts['sets'] += 1
-    Truth.counts['wrong'] += int(np.any(guess != truth))
+    _count_set(guess, truth)
     return nodes, guess
 
 
@@ -159,8 +164,7 @@ def _belief_oracle(oracle: str, sigma_p: float, sigma_r: float) -> None:
             try:
                 if oracle in ('belief-carrying', 'own-carrying'):
                     if oracle == 'belief-carrying':
-                        Truth.counts['sets'] += 1
-                        Truth.counts['wrong'] += int(np.any(self.belief.carrying != truth))
+                        _count_set(self.belief.carrying, truth)
                         carrying = truth
                     else:
                         carrying = _own_rod(self, truth, est)
@@ -172,8 +176,7 @@ def _belief_oracle(oracle: str, sigma_p: float, sigma_r: float) -> None:
                                                        np.flatnonzero(carrying))
                 else:
                     if oracle == 'belief-pose':
-                        Truth.counts['sets'] += 1
-                        Truth.counts['wrong'] += int(np.any(self.belief.carrying != truth))
+                        _count_set(self.belief.carrying, truth)
                         carrying = self.belief.carrying.copy()
                     elif oracle == 'pose-sensor':
                         nodes, carrying = _sensed(self, truth, est, nodes, sigma_p, sigma_r)
