@@ -253,8 +253,9 @@ RESUMES = 1
 #:   a rod that carries in the truth only once a free rod takes the load over,
 #:   :meth:`swarm_sim.faults.FaultWorld.retire`).
 #:   Six agents, six carrying rods: every belief agrees with the truth on which rods carry.
-#:   The swarm has no spare left then: a further carrier's death leaves five (the load
-#:   falls).
+#:   A swarm that stalls on its plan is re-planned from where it stalled, the spares retired
+#:   likewise (once per set of agents, as below). The swarm has no spare left then: a
+#:   further carrier's death leaves five (the load falls).
 #: - ``'retire_on_stall'``: keep the spares while the plan with them goes on; when the swarm
 #:   stalls on it (an agent's stall request, :attr:`ReplanRequest.stalled`,
 #:   :data:`swarm_agent.core.STALL_TURNS`), re-plan from where it stalled without one spare
@@ -507,10 +508,10 @@ class Replanner:
         spares too (the agents ask again once the spares are gone).
 
     Requests are keyed by :attr:`ReplanRequest.key`: a stall request for a set of dead
-    agents is planned apart from the death's. Only ``'retire_on_stall'`` plans stall
-    requests (without one spare, or, with none left, for the same agents: the record's
-    ``mode`` is then ``'keep'``); under the other policies each fails at once (``error``:
-    the policy), so that every request gets its answer.
+    agents is planned apart from the death's. ``'retire_on_stall'`` plans a stall request
+    without one spare, ``'retire'`` without every spare, and either, with none left, for the
+    same agents (the record's ``mode`` is then ``'keep'``); under ``'keep'`` each fails at
+    once (``error``: the policy), so that every request gets its answer.
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = REPLAN_TIME_LIMIT,
@@ -558,12 +559,13 @@ class Replanner:
         """Return how the attempts of a key treat the spares.
 
         ``'keep'`` or ``'retire'`` (the policy's, for a death; ``'retire_on_stall'`` keeps
-        them then), for a stall ``'retire'`` under ``'retire_on_stall'`` (one spare; with
-        none left the attempt keeps every agent) and ``'refused'`` under the others (the
-        attempt fails at once, so that the request has its answer).
+        them then); for a stall ``'retire'`` under ``'retire_on_stall'`` (one spare) and
+        ``'retire'`` (every spare; with none left either attempt keeps every agent) and
+        ``'refused'`` under ``'keep'`` (the attempt fails at once, so that the request has
+        its answer).
         """
         if key[1]:
-            return 'retire' if self.spare_policy == 'retire_on_stall' else 'refused'
+            return 'refused' if self.spare_policy == 'keep' else 'retire'
         return 'retire' if self.spare_policy == 'retire' else 'keep'
 
     def records(self) -> list[dict]:
@@ -631,10 +633,10 @@ class Replanner:
             pose = fit_pose(self.scenario.platform, c)
             reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
             retired = spares(start, live) if mode == 'retire' else ()
-            if request.stalled and retired:
-                retired = (_slackest(start, live, retired),)
-            elif request.stalled:
+            if request.stalled and not retired:
                 record['mode'] = 'keep'   # no spare left: from where it stands, as it is
+            elif request.stalled and self.spare_policy == 'retire_on_stall':
+                retired = (_slackest(start, live, retired),)
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
                 # the same pose (the settle re-solves it).

@@ -109,6 +109,24 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     assert adaptive.run() == []
 
 
+def test_a_stall_retires_one_spare_or_every_spare_by_the_policy(oct8):
+    """'retire_on_stall' retires the slackest spare at a stall, 'retire' all of them."""
+    planner = make_planner(oct8)
+    s = planner.space.initial_state(oct8.start_pose, np.deg2rad(30.0))
+    free = {int(i) for i in np.flatnonzero(~np.asarray(s.carrying, bool))}
+    assert len(free) == oct8.n_agents - 6
+    stall = ReplanRequest(0, (), s.configuration(), stalled=True)
+    retired = {}
+    for policy in ('retire_on_stall', 'retire'):
+        replanner = Replanner(oct8, seed=0, **SPENT, spare_policy=policy)
+        replanner.request(stall)
+        (record, _, _), = replanner.run()
+        assert record['mode'] == 'retire' and record['stalled'], record
+        retired[policy] = set(record['retired'])
+    assert len(retired['retire_on_stall']) == 1 and retired['retire_on_stall'] < free
+    assert retired['retire'] == free
+
+
 def test_retire_on_stall_keeps_the_spares_after_a_death(oct8):
     live = live_agents(oct8.n_agents, DEAD)
     adaptive = Replanner(oct8, seed=0, **SPENT,
