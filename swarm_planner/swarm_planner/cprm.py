@@ -39,6 +39,7 @@ straight line, no crawling) is the straight-line PRM baseline (``connector='stra
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 import math
 import time
@@ -265,6 +266,10 @@ class Roadmap:
         #: The candidate edges and the path being checked where the budget cut the search
         #: off (:meth:`_lazy_search`), for :meth:`resume`.
         self._cut_off: tuple[dict[tuple[int, int], float], list[int] | None] | None = None
+        #: Why the sampler's draws were rejected, by cause (a failed pose, ``'tension'``, or
+        #: the violated bound: ``'collision'``, ``'tilt'``, ``'phi'``, ...): a road map whose
+        #: sampler finds nothing says why.
+        self.rejected: Counter[str] = Counter()
 
     # -- vertices -----------------------------------------------------------------------
 
@@ -304,12 +309,17 @@ class Roadmap:
             try:
                 s = sp.initial_state(pose, twist,
                                      free_extension=rng.uniform(*cfg.free_extension))
-            except MoveError:
+            except MoveError as err:
+                self.rejected[err.reason] += 1
                 continue
             if sp.tension_release and sp.in_tension(s) is not None:
-                continue   # a carrier in tension would let go: the load does not rest here
-            if not self.planner.violation(s):
+                # A carrier in tension would let go: the load does not rest here.
+                self.rejected['tension'] += 1
+                continue
+            why = self.planner.violation(s)
+            if not why:
                 return s
+            self.rejected[why] += 1
         return None
 
     def grow(self, count: int, rng: np.random.Generator) -> int:
@@ -504,7 +514,9 @@ class Roadmap:
                 return out
             if self.grow(min(self.config.batch, self.config.max_vertices
                              - len(self.vertices)), rng) == 0:
-                out = result(False, 'the sampler finds no admissible way-points')
+                causes = ', '.join(f'{why} {n}' for why, n in self.rejected.most_common())
+                out = result(False, 'the sampler finds no admissible way-points (draws '
+                             f'rejected: {causes})')
                 out.candidate_edges = edges
                 return out
 

@@ -268,3 +268,18 @@ def test_inadmissible_start_or_goal_is_reported(bad: str) -> None:
     planner2 = make_planner(sc2)
     result = Roadmap(planner2, sc2.field).plan(c0, cf, np.random.default_rng(0))
     assert not result.solved and result.reason.startswith(bad)
+
+
+def test_a_sampler_that_finds_nothing_says_why() -> None:
+    """Way-points drawn above the rods' reach: every draw fails, and the failure counts why."""
+    sc = scenario()
+    planner = make_planner(sc)
+    c0, cf = start_state(planner, sc), goal_state(planner, sc)
+    sampler = SamplerConfig(height=(0.5, 0.6), max_tries=20)
+    rm = Roadmap(planner, sc.field, sampler=sampler, config=RoadmapConfig(batch=3))
+    result = rm.plan(c0, cf, np.random.default_rng(0))
+    assert not result.solved   # the arc from start to goal alone does not get there
+    assert result.reason.startswith('the sampler finds no admissible way-points')
+    assert sum(rm.rejected.values()) == 3 * 20
+    for why, n in rm.rejected.items():
+        assert f'{why} {n}' in result.reason
