@@ -251,7 +251,13 @@ class AgentCore:
         The load pose is re-solved on the carrying rods from the last believed pose (a few
         Newton iterations); where that fails (the estimates moved a free rod past its stop
         or onto L, say), the belief's agents are moved there through the constraint model,
-        which also hands the load over; if that fails too, the last belief is kept.
+        which also hands the load over; where that fails too (no pose holds the carrying rods
+        at L on the estimates), the belief is the state on the constraint set nearest them
+        (:meth:`~swarm_planner.cspace.CSpace.nearest_state`: the least-squares pose, the
+        carriers a few mm along their rods); only if that fails is the last belief kept.
+        Kept, it went stale: fig4 without a fault, seed 3, 495 of 5600 turns in the first
+        700 steps (346 over 30 mm from the estimates), the stall's request then carried a
+        load tilted 40 deg and 12 cm low (docs/RESULTS.md, faults, "Session 16").
         """
         agents = self.belief.agents.copy()
         agents[self.i] = self.filter.estimate().position
@@ -261,15 +267,15 @@ class AgentCore:
         self._shared_agents = agents.copy()
         if self.shared is not None:
             self._shared_agents[self.i] = self.shared.position
-        try:
-            self.belief = self.space.state(agents, self.belief.pose(),
-                                           np.flatnonzero(self.belief.carrying))
-        except MoveError:
+        last, carrying = self.belief, np.flatnonzero(self.belief.carrying)
+        for settle in (lambda: self.space.state(agents, last.pose(), carrying),
+                       lambda: self.space.move_agents(last, agents - last.agents).state,
+                       lambda: self.space.nearest_state(agents, last.pose(), carrying)):
             try:
-                self.belief = self.space.move_agents(self.belief,
-                                                     agents - self.belief.agents).state
+                self.belief = settle()
+                break
             except MoveError:
-                pass   # the estimates disagree with the mechanism: keep the last belief
+                continue   # none fits: the estimates disagree with the mechanism, last kept
         if self.space.tension_release:
             # A believed carrier in tension lets go, as the sim's rods do (the space's rule 5):
             # the belief's carrying set follows the agents' positions as the physics does.

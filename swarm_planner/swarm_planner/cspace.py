@@ -109,6 +109,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
+from scipy.optimize import least_squares
 
 from swarm_msgs_py.types import CARRYING_AGENTS, Configuration, LoadPose, PlatformSpec
 
@@ -635,6 +636,48 @@ class CSpace:
         if not ok:
             raise MoveError('unreachable', 'no load pose near the given one holds the '
                             'carrying rods at L')
+        self._check_free(s)
+        return s
+
+    def nearest_state(self, agents: ArrayLike, pose: LoadPose, carrying: ArrayLike | None = None
+                      ) -> CState:
+        """Build a state on G near ``agents`` where none holds them exactly (:meth:`state`).
+
+        Estimated positions need not fit the mechanism: no load pose holds six carrying rods
+        at L on them, and Newton's corrector from ``pose`` diverges. Here the pose is the
+        least-squares one, sum_j (|l_j| - L)^2 over the carrying rods least (Levenberg-
+        Marquardt from ``pose``), and each carrier then moves along its rod's ground line,
+        towards or away from its node's foot, to where its rod is at L (the residual, a few
+        mm for estimation errors); the free agents stay. Raises :class:`MoveError` as
+        :meth:`state` does (``'unreachable'``: a node higher than L, or no pose;
+        ``'overextended'`` or ``'blocked'``: a free rod out of its range).
+        """
+        agents = np.array(agents, dtype=float).reshape(self.n, 2)
+        mask = np.zeros(self.n, bool)
+        mask[_carrying_indices(self.n, carrying)] = True
+        rows = np.flatnonzero(mask)
+        b = self.b[rows]
+        grip = np.zeros((len(rows), 3))
+        grip[:, :2] = agents[rows]
+        p0, R0 = pose.position, pose.rotation
+
+        def residual(z: FloatArray) -> FloatArray:
+            rod = b @ (_exp_so3(z[3:]) @ R0).T + (p0 + z[:3] - grip)
+            return np.sqrt(np.einsum('ij,ij->i', rod, rod)) - self.L
+
+        fit = least_squares(residual, np.zeros(6), method='lm')
+        p, R = p0 + fit.x[:3], _orthonormalize(_exp_so3(fit.x[3:]) @ R0)
+        nodes = b @ R.T + p
+        if not fit.success or np.any(nodes[:, 2] >= self.L) or np.any(nodes[:, 2] <= 0.0):
+            raise MoveError('unreachable', 'no load pose holds the carrying rods near L')
+        foot = agents[rows] - nodes[:, :2]
+        if np.any(np.linalg.norm(foot, axis=1) < 1e-9):
+            raise MoveError('singular', 'a carrier stands below its node')
+        reach = np.sqrt(self.L ** 2 - nodes[:, 2] ** 2)
+        agents[rows] = nodes[:, :2] + foot * (reach / np.linalg.norm(foot, axis=1))[:, None]
+        s, ok = self._correct(self._make(agents, p, R, mask))
+        if not ok:
+            raise MoveError('unreachable', 'no load pose holds the carrying rods at L')
         self._check_free(s)
         return s
 

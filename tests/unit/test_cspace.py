@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 
 from swarm_msgs_py.types import Configuration, LoadPose, PlatformSpec
+from swarm_planner.cprm import make_planner, start_state
 from swarm_planner.cspace import (J_C, CSpace, MoveError, closest_congruent,
                                   congruent_configurations, constraint_gradients,
                                   constraint_values, is_regular_polygon, phi, rigidity_pairs,
                                   split_configuration, violation)
+from swarm_sim import scenarios
 
 HEX = PlatformSpec.regular_polygon(6, 0.25, 0.3)
 L = HEX.rod_length
@@ -283,3 +285,30 @@ def test_congruent_configurations_are_the_same_mechanism_relabelled():
     assert not is_regular_polygon(odd)
     with pytest.raises(ValueError):
         congruent_configurations(odd, s.c)
+
+
+def test_the_nearest_state_holds_exact_agents_and_fits_the_others_onto_g() -> None:
+    """Agents that fit the mechanism are kept; ones that do not are fitted onto G."""
+    sc = scenarios.load('fig5')
+    planner = make_planner(sc)
+    space = planner.space
+    s = start_state(planner, sc)
+    carrying = np.flatnonzero(s.carrying)
+    same = space.nearest_state(s.agents, s.pose(), carrying)
+    np.testing.assert_allclose(same.agents, s.agents, atol=1e-12)
+    np.testing.assert_allclose(same.position, s.position, atol=1e-9)
+    # A carrier 10 cm further out than its rod reaches on the start's pose: Newton from it
+    # is refused; the fit moves every carrier along its rod's ground line onto G.
+    agents = s.agents.copy()
+    out = s.agents[0] - s.nodes[0, :2]
+    agents[0] += 0.1 * out / np.linalg.norm(out)
+    with pytest.raises(MoveError):
+        space.state(agents, s.pose(), carrying)
+    fitted = space.nearest_state(agents, s.pose(), carrying)
+    np.testing.assert_allclose(fitted.rod_lengths, space.L, atol=1e-9)
+    moved = np.linalg.norm(fitted.agents - agents, axis=1)
+    assert 0.0 < moved.max() < 0.02
+    foot, before = fitted.agents - fitted.nodes[:, :2], agents - fitted.nodes[:, :2]
+    np.testing.assert_allclose(foot[:, 0] * before[:, 1] - foot[:, 1] * before[:, 0], 0.0,
+                               atol=1e-12)
+    assert np.all(np.einsum('ij,ij->i', foot, before) > 0.0)
