@@ -40,6 +40,7 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import itertools
 import threading
 import time
 from typing import Iterable, Sequence
@@ -48,6 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from swarm_msgs_py.geometry import rotation_matrix
 from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, Cylinder,
                                  finite_array, LoadPose, PlatformSpec, Scenario, Waypoints)
 
@@ -59,8 +61,17 @@ from .local_planner import Arc, LocalPlanner, RECOVERABLE, sides
 #: Height [m] of a dead robot's body, an obstacle from then on: the collision model's agent
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
 DEAD_BODY_HEIGHT = 0.05
-#: The agents' twist at the goal [rad] (:func:`swarm_planner.cprm.goal_state`'s default).
-GOAL_TWIST = float(np.deg2rad(30.0))
+#: The agents' twists at the goal [rad] that :func:`held_goal` tries, in turn: the first is
+#: :func:`swarm_planner.cprm.goal_state`'s default; the others are for a goal where it
+#: collides (fig4, kill 2@40, seed 0, session 16: the stall 0.12 m from the goal, five of
+#: its seven re-plan attempts failed at once on 'goal configuration not admissible
+#: (collision)'), within the sampler's twist range (:class:`~swarm_planner.cprm.SamplerConfig`).
+GOAL_TWISTS = tuple(float(np.deg2rad(d)) for d in (30.0, 25.0, 35.0, 20.0, 40.0, 45.0))
+#: The load's yaw at the goal [rad] relative to the scenario's, tried in turn by
+#: :func:`held_goal` (each with every twist): the run reaches the goal on the load's
+#: position alone (``limits.goal_tolerance``), so a turned load is as good a goal; turning
+#: it moves the agents by up to 10 cm per 10 deg (fig4), where a twist moves them by 2-6 cm.
+GOAL_YAWS = tuple(float(np.deg2rad(d)) for d in (0.0, 10.0, -10.0, 20.0, -20.0))
 
 
 class DegradedError(ValueError):
@@ -188,7 +199,8 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     """Return c_f for a swarm that starts at ``start``: its carriers, its agents' sides.
 
     The goal pose with the agents by the inverse kinematics at L (as
-    :func:`swarm_planner.cprm.goal_state`), with two choices made from the start:
+    :func:`swarm_planner.cprm.goal_state`), with two choices made from the start and one
+    made by the obstacles:
 
     - **the sides.** Every agent stands on the side of its node's rod (turned by +-30 deg
       from the outward direction) that it stands on at the start (:func:`~swarm_planner.
@@ -205,20 +217,29 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
       hold the load 37 mm from the goal (the tolerance is 20 mm); the local planner's arc to
       it ends on the start's carriers and fails (``'branch'``), so Swarm-CPRM detours
       through other way-points.
+    - **the twist and the yaw**, +-30 deg and the scenario's goal pose or, where neither
+      choice of carriers makes that goal admissible (an agent in an obstacle, or in a dead
+      agent's body, say), the first of the other yaws (:data:`GOAL_YAWS`) and twists
+      (:data:`GOAL_TWISTS`) that does; the run's goal is the load's position alone.
 
-    Its free rods are :data:`~swarm_planner.cprm.REST_FREE_EXTENSION` of dL beyond L.
+    Its free rods are :data:`~swarm_planner.cprm.REST_FREE_EXTENSION` of dL beyond L. If no
+    choice is admissible, :func:`swarm_planner.cprm.goal_state`'s goal (which the road map
+    then refuses, saying why).
     """
     side = sides(start).astype(float)
-    twist = GOAL_TWIST * np.where(side == 0, 1.0, side)
+    side = np.where(side == 0, 1.0, side)
     space = planner.space
-    for carrying in (np.flatnonzero(start.carrying), None):
-        try:
-            goal = space.initial_state(scenario.goal_pose, twist, carrying=carrying,
-                                       free_extension=REST_FREE_EXTENSION)
-        except MoveError:
-            continue
-        if not planner.violation(goal):
-            return goal
+    p, R = scenario.goal_pose.position, scenario.goal_pose.rotation
+    for yaw, twist in itertools.product(GOAL_YAWS, GOAL_TWISTS):
+        pose = LoadPose(p, rotation_matrix(yaw, 0.0, 0.0) @ R)
+        for carrying in (np.flatnonzero(start.carrying), None):
+            try:
+                goal = space.initial_state(pose, twist * side, carrying=carrying,
+                                           free_extension=REST_FREE_EXTENSION)
+            except MoveError:
+                continue
+            if not planner.violation(goal):
+                return goal
     return goal_state(planner, scenario)
 
 

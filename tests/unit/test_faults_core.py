@@ -335,6 +335,22 @@ def test_the_goal_keeps_every_agents_side_and_the_starts_carriers(oct8):
     assert small.arc(settled, kept, np.random.default_rng(0)).success
 
 
+def test_a_goal_whose_agent_would_stand_in_an_obstacle_takes_another_twist(oct8):
+    planner, start = deployment(oct8)
+    first = held_goal(planner, oct8, start)
+    # A post where agent 4 stands at the goal (a dead agent's body, say).
+    blocked = replace(oct8, obstacles=oct8.obstacles + (
+        Cylinder(first.agents[4], 0.02, DEAD_BODY_HEIGHT),))
+    small = make_planner(blocked)
+    assert small.violation(first) == 'collision'
+    goal = held_goal(small, blocked, start)
+    assert small.violation(goal) == ''
+    np.testing.assert_array_equal(sides(goal), sides(start))
+    np.testing.assert_array_equal(goal.carrying, start.carrying)
+    np.testing.assert_allclose(goal.position, oct8.goal_pose.position, atol=1e-9)
+    assert np.linalg.norm(goal.agents[4] - first.agents[4]) > 0.02
+
+
 def tilted_request(scenario, requester, degrees):
     """A request whose belief holds the load tilted by ``degrees`` (agents under it at L)."""
     planner = make_planner(scenario)
