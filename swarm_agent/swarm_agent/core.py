@@ -267,6 +267,8 @@ class AgentCore:
         self._shared_agents = agents.copy()
         if self.shared is not None:
             self._shared_agents[self.i] = self.shared.position
+        # The first of the three that fits; if none does (the estimates disagree with the
+        # mechanism), the last belief is kept.
         last, carrying = self.belief, np.flatnonzero(self.belief.carrying)
         for settle in (lambda: self.space.state(agents, last.pose(), carrying),
                        lambda: self.space.move_agents(last, agents - last.agents).state,
@@ -275,7 +277,7 @@ class AgentCore:
                 self.belief = settle()
                 break
             except MoveError:
-                continue   # none fits: the estimates disagree with the mechanism, last kept
+                continue
         if self.space.tension_release:
             # A believed carrier in tension lets go, as the sim's rods do (the space's rule 5):
             # the belief's carrying set follows the agents' positions as the physics does.
