@@ -62,10 +62,11 @@ from .local_planner import Arc, LocalPlanner, RECOVERABLE, sides
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
 DEAD_BODY_HEIGHT = 0.05
 #: The agents' twists at the goal [rad] that :func:`held_goal` tries, in turn: the first is
-#: :func:`swarm_planner.cprm.goal_state`'s default; the others are for a goal where it
-#: collides (fig4, kill 2@40, seed 0, session 16: the stall 0.12 m from the goal, five of
-#: its seven re-plan attempts failed at once on 'goal configuration not admissible
-#: (collision)'), within the sampler's twist range (:class:`~swarm_planner.cprm.SamplerConfig`).
+#: :func:`swarm_planner.cprm.goal_state`'s default; the others, within the sampler's twist
+#: range (:class:`~swarm_planner.cprm.SamplerConfig`), are for a goal where it is not
+#: admissible (an agent in an obstacle or a dead agent's body). Where the agents' sides
+#: admit no goal at all, they do not help (fig4, kill 2@40, seed 0, session 16: every yaw
+#: and twist has Phi beyond Phi_0 or collides; docs/RESULTS.md, faults, "Session 16").
 GOAL_TWISTS = tuple(float(np.deg2rad(d)) for d in (30.0, 25.0, 35.0, 20.0, 40.0, 45.0))
 #: The load's yaw at the goal [rad] relative to the scenario's, tried in turn by
 #: :func:`held_goal` (each with every twist): the run reaches the goal on the load's
