@@ -2,7 +2,8 @@
 
 - ``samples_dir``: the real rosbag2 sample bags, looked up in ``$SWARMCARRY_SAMPLES``, then
   ``../shared/data/rosbag2_samples`` next to the repository, then this workplace's
-  ``/work/shared/data/rosbag2_samples`` (skipped, saying where it looked, when none exists).
+  ``/work/shared/data/rosbag2_samples`` (skipped, saying where it looked, when none exists,
+  unless ``SWARMCARRY_REQUIRE_SAMPLES=1``: then it fails).
 - ``domain_id``: a ROS_DOMAIN_ID in 1..100 for this test alone. It starts from a value derived
   from the pid and a counter and is reserved with an exclusive lock file, so that concurrent
   pytest runs on the machine (other users, CI) never share a domain.
@@ -44,6 +45,17 @@ def repo_root() -> Path:
     return REPO_ROOT
 
 
+def _unavailable(reason: str, required: str) -> NoReturn:
+    """Skip a test whose machine lacks what it needs, saying why; fail where ``$required`` is 1.
+
+    A machine that must run every test (CI, a robot's own host) sets the variable, so that
+    nothing it should have goes missing as a skip.
+    """
+    if os.environ.get(required) == '1':
+        pytest.fail(f'{reason} ({required}=1: required here)')
+    pytest.skip(reason)
+
+
 def samples_candidates() -> List[Path]:
     """Return where the sample bags are looked for, in order (``$SWARMCARRY_SAMPLES`` first)."""
     candidates = [SAMPLES_DIR, WORKPLACE_SAMPLES_DIR]
@@ -59,8 +71,8 @@ def samples_dir() -> Path:
     for candidate in candidates:
         if candidate.is_dir():
             return candidate.resolve()
-    pytest.skip(f'rosbag2 samples not found (looked in {", ".join(map(str, candidates))}); '
-                f'set {SAMPLES_ENV} to the folder')
+    _unavailable(f'rosbag2 samples not found (looked in {", ".join(map(str, candidates))}); '
+                 f'set {SAMPLES_ENV} to the folder', 'SWARMCARRY_REQUIRE_SAMPLES')
 
 
 @pytest.fixture(scope='session')
@@ -180,9 +192,7 @@ def node_processes(domain_id: int, tmp_path: Path) -> Iterator[Callable[..., obj
 
 def _no_netns(reason: object) -> NoReturn:
     """Skip: namespaces cannot be created here; fail with ``SWARMCARRY_REQUIRE_NETNS=1``."""
-    if os.environ.get('SWARMCARRY_REQUIRE_NETNS') == '1':
-        pytest.fail(f'network namespaces required but unavailable: {reason}')
-    pytest.skip(f'cannot create network namespaces here: {reason}')
+    _unavailable(f'cannot create network namespaces here: {reason}', 'SWARMCARRY_REQUIRE_NETNS')
 
 
 @pytest.fixture
