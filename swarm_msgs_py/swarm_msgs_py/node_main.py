@@ -4,11 +4,15 @@ A node's own checks (its parameters, its scenario file) raise at construction, b
 creates anything that moves; :func:`run_node` turns them into one line on stderr and exit
 status 2, as the start-up contract of issue 7 asks. Ctrl-C and an external shutdown end the
 node quietly; whatever ends it, its ``finish`` runs (an agent and the planner write their
-result file there) and the node is destroyed.
+result file there) and the node is destroyed. SIGUSR1 writes every thread's Python stack to
+stderr (:mod:`faulthandler`): what :meth:`swarm_sim.processes.NodeProcess.stop` asks of a node
+that did not end on SIGTERM, before it kills it.
 """
 
 from __future__ import annotations
 
+import faulthandler
+import signal
 import sys
 from typing import Callable, Optional, TypeVar
 
@@ -43,6 +47,7 @@ def run_node(name: str, make_node: Callable[[], N], args: Optional[list[str]] = 
     finish : callable, optional
         Called with the node before it is destroyed, however the run ended.
     """
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     node = None
     try:

@@ -26,12 +26,16 @@ are kept until the swarm stalls on its plan. An agent that counts the swarm stal
 with a stall request; each gets its answer, a plan without one spare (with no spare left,
 a plan for the same agents from where they stand, which replaces theirs) or, once every
 agent left has failed, the failure (flagged ``stalled``: the swarm stays on its plan).
-``result_path``: on shutdown, a JSON file listing the re-plans.
+``result_path``: a JSON file listing the re-plans, rewritten (whole, by rename) as each
+attempt ends and on shutdown, so that a planner killed at the end loses none of them (fig4
+live in CI, session 17: a planner that did not end within 5 s of SIGTERM was killed and its
+re-plans were missing from the report).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -91,6 +95,7 @@ class PlannerNode(Node):
         self.replanner = Replanner(self.scenario, self.seed, self.replan_time_limit,
                                    self.replan_clock, spare_policy=spare_policy)
         self._lock = threading.Lock()
+        self._write_lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self.rejected = 0
         self.pub = self.create_publisher(Float64MultiArray, topics.WAYPOINTS,
@@ -147,6 +152,7 @@ class PlannerNode(Node):
                     f'{list(request.dead)}')
             self.get_logger().info(f'planning {what} from agent {request.requester}\'s belief')
             record, live, waypoints = self.replanner.attempt(request)
+            self.write_result()
             if waypoints is None:
                 self.get_logger().error(f'no plan {what} from agent {request.requester}\'s '
                                         f'belief: {record["error"]}')
@@ -162,11 +168,16 @@ class PlannerNode(Node):
                                    f'{record["planning_s"]:.1f} s')
 
     def write_result(self) -> None:
-        """Write ``result_path`` (if set): the re-plans."""
-        if self.result_path:
-            replans = self.replanner.records()
-            Path(self.result_path).write_text(json.dumps(
-                {'replans': replans, 'rejected_requests': self.rejected}, indent=2) + '\n')
+        """Write ``result_path`` (if set): the re-plans, replacing the file whole."""
+        if not self.result_path:
+            return
+        path = Path(self.result_path)
+        with self._write_lock:
+            text = json.dumps({'replans': self.replanner.records(),
+                               'rejected_requests': self.rejected}, indent=2) + '\n'
+            partial = path.with_name(path.name + '.partial')
+            partial.write_text(text)
+            os.replace(partial, path)
 
 
 def plan_waypoints(scenario, seed: int, time_limit: float, held: bool = False) -> Waypoints:

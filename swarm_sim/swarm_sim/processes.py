@@ -8,7 +8,10 @@ Used by the integration tests and by ``run_scenario``. A process started here
 - writes stdout and stderr to files (no pipe to fill up and block it).
 
 :meth:`NodeProcess.stop` sends SIGTERM to the group, waits a bounded time, then SIGKILL, and
-reaps the process. It is safe to call on a process that already ended, and more than once.
+reaps the process. It is safe to call on a process that already ended, and more than once. A
+process that outlived the wait is asked for its threads' stacks first (SIGUSR1: a SwarmCarry
+node writes them to its stderr log, :mod:`swarm_msgs_py.node_main`), and
+:attr:`NodeProcess.hung` says so.
 """
 
 from __future__ import annotations
@@ -17,8 +20,13 @@ import os
 import signal
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
+
+
+#: How long [s] :meth:`NodeProcess.stop` gives a hung process to write its stacks.
+STACK_DUMP_S = 0.5
 
 
 class NodeProcess:
@@ -52,6 +60,8 @@ class NodeProcess:
         if not 0 <= int(domain_id) <= 232:
             raise ValueError(f'ROS_DOMAIN_ID must be in 0..232, got {domain_id}')
         self.argv = [str(a) for a in argv]
+        #: Whether :meth:`stop` had to kill the process: it outlived the wait after ``sig``.
+        self.hung = False
         self.domain_id = int(domain_id)
         self.name = name or Path(self.argv[0]).name
         self.log_dir = Path(log_dir) if log_dir is not None else Path(
@@ -103,6 +113,9 @@ class NodeProcess:
     def stop(self, timeout: float = 5.0, sig: int = signal.SIGTERM) -> int:
         """End the process: ``sig`` (SIGTERM) to its group, then SIGKILL after ``timeout``.
 
+        A process still running after ``timeout`` gets SIGUSR1 (a node writes its stacks to its
+        stderr log) and :data:`STACK_DUMP_S` to do so, then SIGKILL; :attr:`hung` is set.
+
         Returns
         -------
         int
@@ -113,7 +126,9 @@ class NodeProcess:
             try:
                 self.popen.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                pass
+                self.hung = True
+                self.send_signal(signal.SIGUSR1)
+                time.sleep(STACK_DUMP_S)
         # The group may still hold children of the node even when the leader ended.
         try:
             os.killpg(self.pid, signal.SIGKILL)

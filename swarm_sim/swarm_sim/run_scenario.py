@@ -29,6 +29,8 @@ off for steps 100..299; ``--fault drop:0.2`` loses each estimate and bearings me
 probability 0.2 (seeded by ``--seed``). The report adds ``faults``, ``agents_lost`` (the sim's
 deaths: step, how detected, whether it carried), ``takeovers``, ``replans`` (the planner's)
 and ``rejected_messages`` (the agents' counts by cause, summed, and per agent).
+``hung_at_exit`` names the processes that did not end within 5 s of SIGTERM and were killed
+(their stacks are in their ``logs/<name>.err``, :meth:`~swarm_sim.processes.NodeProcess.stop`).
 
 Bad input (unknown scenario, malformed file, bad option or fault, a start configuration that
 collides) gives one line on stderr and exit 2, before anything starts.
@@ -337,6 +339,9 @@ def run(args: argparse.Namespace) -> dict:
     finally:
         for name, p in processes.items():
             p.stop()
+            if p.hung:
+                print(f'run_scenario: {name} did not end within 5 s of SIGTERM and was killed; '
+                      f'its stacks are in {p.stderr_path}', file=sys.stderr)
         recorder.close()
         executor.shutdown()
         node.destroy_node()
@@ -345,7 +350,8 @@ def run(args: argparse.Namespace) -> dict:
     sim_result = json.loads(result_path.read_text())
     extra = {'estimator': args.estimator, 'seed': args.seed,
              'faults': {**faults.as_dict(), 'killed': killed}, 'agents_lost': {},
-             'takeovers': 0, **collect_results(logs, scenario.n_agents)}
+             'takeovers': 0, **collect_results(logs, scenario.n_agents),
+             'hung_at_exit': sorted(n for n, p in processes.items() if p.hung)}
     return write_report(out, scenario, sim_result, wall_s, extra)
 
 

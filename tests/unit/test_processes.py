@@ -9,8 +9,9 @@ from pathlib import Path
 
 from swarm_sim.processes import NodeProcess
 
-CHILD = ('import os, signal, sys, time\n'
+CHILD = ('import faulthandler, os, signal, sys, time\n'
          'signal.signal(signal.SIGTERM, signal.SIG_IGN)\n'
+         'faulthandler.register(signal.SIGUSR1, all_threads=True)\n'   # as a node does
          'print(os.environ["ROS_DOMAIN_ID"], os.getsid(0) == os.getpid(), flush=True)\n'
          'time.sleep(60)\n')
 
@@ -22,11 +23,14 @@ def test_domain_session_and_kill_after_bounded_wait(tmp_path: Path, wait_until: 
         assert wait_until(lambda: proc.stdout().strip() != '', 10.0)
         assert proc.stdout().split() == ['42', 'True']
         assert os.getpgid(proc.pid) == proc.pid != os.getpgid(0)
+        assert not proc.hung
         status = proc.stop(timeout=0.5)  # SIGTERM is ignored: SIGKILL follows
     finally:
         proc.stop(timeout=0.5)
     assert status == -signal.SIGKILL
-    assert not proc.running()
+    assert not proc.running() and proc.hung
+    # Before the kill it was asked where it hung: its stack is in its stderr log.
+    assert 'most recent call first' in proc.stderr() and 'line 5' in proc.stderr()
     assert proc.stop(timeout=0.5) == -signal.SIGKILL  # idempotent
 
 
