@@ -10,7 +10,8 @@
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
         --seeds 0-9 [--kill 2@40 ...] [--max-steps N] \
-        [--spare-policy keep|retire|retire_on_stall] [--replan-time-limit STEPS] [--json OUT]
+        [--spare-policy keep|retire|retire_on_stall] [--replan-time-limit STEPS] \
+        [--progress-every STEPS] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -49,6 +50,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -279,8 +281,16 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     for seed in seeds_from(args.seeds):
         replanner = Replanner(scenario, seed, time_limit=args.replan_time_limit,
                               spare_policy=args.spare_policy)
+        tic = time.monotonic()
+
+        def progress(k: int, load_error: float, seed: int = seed) -> None:
+            if k % args.progress_every == 0:
+                print(f'seed {seed}: step {k}, the load {load_error:.2f} m from its goal, '
+                      f'{len(replanner.records())} re-plan attempts, '
+                      f'{time.monotonic() - tic:.0f} s', file=sys.stderr, flush=True)
+
         run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
-                            replanner=replanner)
+                            replanner=replanner, progress=progress)
         s = run.summary
         runs.append({'seed': seed, 'reached': s['reached'], 'reason': s['reason'],
                      'steps': s['steps'], 'final_load_error': s['final_load_error'],
@@ -330,6 +340,8 @@ def main() -> None:
             p.add_argument('--spare-policy', choices=SPARE_POLICIES, default=SPARE_POLICY,
                            help='what a re-plan does with the spare agents (live runs: '
                            'run_scenario --spare-policy, after --extra)')
+            p.add_argument('--progress-every', type=int, default=250, metavar='STEPS',
+                           help='a progress line on stderr every STEPS time-steps')
             p.add_argument('--replan-time-limit', type=float, default=REPLAN_TIME_LIMIT,
                            metavar='STEPS', help='each re-plan search\'s budget '
                            '[local-planner time-steps]')
@@ -342,6 +354,8 @@ def main() -> None:
         if name == 'repeat':
             p.add_argument('--repeats', type=int, default=5)
     args = parser.parse_args()
+    if getattr(args, 'progress_every', 1) < 1:
+        parser.error(f'--progress-every must be >= 1, got {args.progress_every}')
     global LOCK
     LOCK = args.lock
     args.scenario_path = scenarios.scenario_path(args.scenario).resolve()

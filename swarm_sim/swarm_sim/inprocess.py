@@ -32,6 +32,7 @@ left) replaces theirs. A stall request that fails leaves the swarm on its plan.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,7 +70,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                   estimator: str = DEFAULT_ESTIMATOR,
                   kills: dict[int, int] | None = None, replan_delay: int = 0,
                   replanner: Replanner | None = None,
-                  stall_turns: int = STALL_TURNS) -> InProcessRun:
+                  stall_turns: int = STALL_TURNS,
+                  progress: Callable[[int, float], None] | None = None) -> InProcessRun:
     """Run the scenario in-process from a plan; return the outcome and the traces.
 
     Parameters
@@ -84,6 +86,9 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         ``Replanner(scenario, seed)``, as the planner node's).
     stall_turns : int
         The agents' :attr:`~swarm_agent.core.AgentCore.stall_turns`.
+    progress : callable, optional
+        Called after every time-step with the step's number and the load's distance to its
+        goal [m] (a fig4 run with a death can take most of an hour).
     """
     started = time.perf_counter()
     kills = dict(kills or {})
@@ -187,6 +192,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         if world.fallen:
             break
         world.end_step()
+        if progress is not None:
+            progress(world.k, world.world.load_error())
     out.summary = world.summary() if kills or world.retired else world.world.summary()
     out.wall_s = time.perf_counter() - started
     return out

@@ -30,8 +30,13 @@ def test_the_same_seed_gives_the_same_plan_and_run_bit_for_bit(short6):
     again = plan_waypoints(scenario, seed=0, time_limit=60.0)
     np.testing.assert_array_equal(again.as_matrix(), plan.as_matrix())
     a = run_inprocess(scenario, plan, seed=3, max_steps=40)
-    b = run_inprocess(scenario, plan, seed=3, max_steps=40)
+    seen = []
+    b = run_inprocess(scenario, plan, seed=3, max_steps=40,
+                      progress=lambda k, error: seen.append((k, error)))
     assert a.summary == b.summary
+    # Watching the run's progress does not change it; it sees every step, the last as is.
+    assert [k for k, _ in seen] == list(range(1, b.summary['steps'] + 1))
+    assert seen[-1][1] == b.summary['final_load_error']
     assert len(a.truth) == len(b.truth) == len(a.estimates)
     for x, y in zip(a.truth + a.estimates, b.truth + b.estimates):
         np.testing.assert_array_equal(x, y)
