@@ -273,7 +273,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """Run each seed in-process, with the kills if any."""
     from swarm_planner.degraded import Replanner
     from swarm_planner.planner_node import load_plan_file
-    from swarm_sim.inprocess import run_inprocess
+    from swarm_sim.inprocess import run_inprocess, StepView
     scenario = scenarios.load(args.scenario_path)
     plan = load_plan_file(args.plan, scenario.n_agents)
     kills = {int(a): int(k) for a, k in (text.split('@') for text in args.kill or [])}
@@ -283,14 +283,14 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                               spare_policy=args.spare_policy)
         tic = time.monotonic()
 
-        def progress(k: int, load_error: float, seed: int = seed) -> None:
-            if k % args.progress_every == 0:
-                print(f'seed {seed}: step {k}, the load {load_error:.2f} m from its goal, '
-                      f'{len(replanner.records())} re-plan attempts, '
+        def progress(view: StepView, seed: int = seed) -> None:
+            if view.k % args.progress_every == 0:
+                print(f'seed {seed}: step {view.k}, the load {view.load_error:.2f} m from its '
+                      f'goal, {len(replanner.records())} re-plan attempts, '
                       f'{time.monotonic() - tic:.0f} s', file=sys.stderr, flush=True)
 
         run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
-                            replanner=replanner, progress=progress)
+                            replanner=replanner, observe=progress)
         s = run.summary
         runs.append({'seed': seed, 'reached': s['reached'], 'reason': s['reason'],
                      'steps': s['steps'], 'final_load_error': s['final_load_error'],

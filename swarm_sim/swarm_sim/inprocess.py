@@ -65,13 +65,52 @@ class InProcessRun:
                                     axis=2).mean(axis=1)
 
 
+@dataclass(frozen=True)
+class StepView:
+    """What :func:`run_inprocess` shows its ``observe`` after a time-step (to read, not change).
+
+    Attributes
+    ----------
+    world : FaultWorld
+        The truth (:meth:`~swarm_sim.faults.FaultWorld.configuration`, ``carrying()``...).
+    agents : list of AgentCore
+        Each agent's mind, as it started (its filter, its :attr:`~AgentCore.belief`).
+    takeovers : list of Takeover or None
+        Each agent's mind after a death (its ``core`` plans for the agents left), if any.
+    """
+
+    world: FaultWorld
+    agents: list[AgentCore]
+    takeovers: list[Takeover | None]
+
+    @property
+    def k(self) -> int:
+        """The number of time-steps run."""
+        return self.world.k
+
+    @property
+    def load_error(self) -> float:
+        """The load's distance to its goal [m]."""
+        return self.world.world.load_error()
+
+    def minds(self) -> list[tuple[tuple[int, ...], AgentCore]]:
+        """Return, per agent, the agents its mind plans for and the core that plans now.
+
+        Its own core and every agent, or after a death its take-over's core and the live
+        agents (that core's belief holds them in this order).
+        """
+        n = len(self.agents)
+        return [(tuple(range(n)), a) if t is None else (t.live, t.core)
+                for a, t in zip(self.agents, self.takeovers)]
+
+
 def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                   max_steps: int | None = None,
                   estimator: str = DEFAULT_ESTIMATOR,
                   kills: dict[int, int] | None = None, replan_delay: int = 0,
                   replanner: Replanner | None = None,
                   stall_turns: int = STALL_TURNS,
-                  progress: Callable[[int, float], None] | None = None) -> InProcessRun:
+                  observe: Callable[[StepView], None] | None = None) -> InProcessRun:
     """Run the scenario in-process from a plan; return the outcome and the traces.
 
     Parameters
@@ -86,9 +125,10 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         ``Replanner(scenario, seed)``, as the planner node's).
     stall_turns : int
         The agents' :attr:`~swarm_agent.core.AgentCore.stall_turns`.
-    progress : callable, optional
-        Called after every time-step with the step's number and the load's distance to its
-        goal [m] (a fig4 run with a death can take most of an hour).
+    observe : callable, optional
+        Called after every time-step with a :class:`StepView` (progress lines: a fig4 run
+        with a death can take most of an hour; ``bench/bench_trace.py``'s traces). It must
+        not change what it is shown.
     """
     started = time.perf_counter()
     kills = dict(kills or {})
@@ -192,8 +232,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         if world.fallen:
             break
         world.end_step()
-        if progress is not None:
-            progress(world.k, world.world.load_error())
+        if observe is not None:
+            observe(StepView(world, agents, takeovers))
     out.summary = world.summary() if kills or world.retired else world.world.summary()
     out.wall_s = time.perf_counter() - started
     return out

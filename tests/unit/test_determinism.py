@@ -32,7 +32,7 @@ def test_the_same_seed_gives_the_same_plan_and_run_bit_for_bit(short6):
     a = run_inprocess(scenario, plan, seed=3, max_steps=40)
     seen = []
     b = run_inprocess(scenario, plan, seed=3, max_steps=40,
-                      progress=lambda k, error: seen.append((k, error)))
+                      observe=lambda view: seen.append((view.k, view.load_error)))
     assert a.summary == b.summary
     # Watching the run's progress does not change it; it sees every step, the last as is.
     assert [k for k, _ in seen] == list(range(1, b.summary['steps'] + 1))
