@@ -1,4 +1,4 @@
-"""The planner node's result file: on disk as each re-plan attempt ends, not only at shutdown."""
+"""How a node ends: the planner's result file on disk as each re-plan ends; bounded waits."""
 
 from __future__ import annotations
 
@@ -40,3 +40,32 @@ def test_each_attempt_is_in_the_result_file_before_the_node_ends(ros_context, tm
         assert not result.with_name('planner.json.partial').exists()
     finally:
         node.destroy_node()
+
+
+def test_a_node_spins_in_bounded_waits_until_its_context_is_shut_down():
+    """A shutdown that wakes no wait still ends the node within ``SHUTDOWN_POLL_S``."""
+    from swarm_msgs_py.node_main import SHUTDOWN_POLL_S, spin
+
+    class Executor:
+        """Records spin's calls; its context goes down after three waits, waking nothing."""
+
+        def __init__(self):
+            self.calls, self.waits = [], []
+            self.context = self
+
+        def ok(self):
+            return len(self.waits) < 3
+
+        def add_node(self, node):
+            self.calls.append(('add', node))
+
+        def spin_once(self, timeout_sec=None):
+            self.waits.append(timeout_sec)
+
+        def remove_node(self, node):
+            self.calls.append(('remove', node))
+
+    executor = Executor()
+    spin('node', executor)
+    assert executor.waits == [SHUTDOWN_POLL_S] * 3 and 0 < SHUTDOWN_POLL_S <= 1.0
+    assert executor.calls == [('add', 'node'), ('remove', 'node')]
