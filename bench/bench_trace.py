@@ -72,8 +72,9 @@ class Tracer:
         pose = world.load_pose()
         live = list(world.live)
         wrong, flags, node_err = [], [], []
+        minds = view.minds()
         for i in live:
-            ids, core = view.minds()[i]
+            ids, core = minds[i]
             belief = core.belief
             held = np.asarray(belief.carrying, bool)
             differ = int(np.count_nonzero(held != carrying[list(ids)]))
