@@ -10,7 +10,7 @@
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
         --seeds 0-9 [--kill 2@40 ...] [--max-steps N] \
-        [--spare-policy keep|retire|retire_on_stall] [--replan-time-limit STEPS] \
+        [--spare-policy keep|retire|retire_on_stall|reserve] [--replan-time-limit STEPS] \
         [--progress-every STEPS] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after

@@ -35,7 +35,9 @@ Faults (issue 7)
   then (``drop``) costs no hold. 0 never holds.
 - A peer that vanishes from the bearings has died (:mod:`swarm_planner.degraded`): the agent
   carries on in the mechanism without it (:class:`swarm_agent.faults.Takeover`), holds still
-  until the planner's re-plan for the agents left arrives, and asks for it. A re-plan that
+  until the planner's re-plan for the agents left arrives, and asks for it (one whose belief
+  cannot settle the load on the agents left, *stranded*, asks nothing and, when the re-plan
+  comes, believes its start: :class:`~swarm_agent.faults.Takeover`'s ``plans``). A re-plan that
   leaves this agent out, alive (the planner's ``spare_policy`` ``retire``), retires it: it
   lets go of its rod and stands still for good (the sim takes it out of the mechanism and its
   beacon goes dark, so the others carry on without it as without a dead agent).
@@ -81,7 +83,7 @@ from swarm_msgs_py.node_main import run_node
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Bearings, ContractError, PlanarStep,
                                  STEP_PERIOD_NS)
-from swarm_planner.degraded import DegradedError, plan_from_msg, request_to_msg
+from swarm_planner.degraded import DegradedError, live_agents, plan_from_msg, request_to_msg
 
 from .core import AgentCore, DEFAULT_ESTIMATOR, ESTIMATORS, STALL_TURNS
 from .faults import aged, Dropper, GATE_CHI2, MahalanobisGate, StallWatch, Takeover
@@ -187,6 +189,7 @@ class AgentNode(Node):
         self.retired = ''                   # why a re-plan left this agent out, if it did
         self._retired_peers: set[int] = set()   # peers that a re-plan left out
         self._replans: dict[tuple[int, ...], object] = {}   # re-plans heard, by live set
+        self._reserves: dict[tuple[int, ...], tuple[int, ...]] = {}   # and their reserves
         self._waiting: tuple[int, float] | None = None   # (t_k, since) of an overdue update
 
         i = agent_id
@@ -313,11 +316,13 @@ class AgentNode(Node):
 
     def _on_replan(self, msg: Float64MultiArray) -> None:
         try:
-            live, waypoints = plan_from_msg(msg, self.n_agents)
+            live, waypoints, reserve = plan_from_msg(msg, self.n_agents)
         except ContractError as err:
             self._reject('replan', err)
             return
         self._replans[live] = waypoints
+        self._reserves[live] = reserve
+        self._recover(live)
         now = set(range(self.n_agents)) if self.takeover is None else set(self.takeover.live)
         if set(live) < now:
             out = now - set(live)
@@ -331,6 +336,21 @@ class AgentNode(Node):
         self._advance()
 
     # --- faults: deaths, deadlines ---------------------------------------------------------
+
+    def _recover(self, live: tuple[int, ...]) -> None:
+        """Take the plan for the agents left if stranded, believing the plan's start."""
+        if not self.stranded or self.retired or live != tuple(
+                live_agents(self.n_agents, self.sync.dead)):
+            return
+        try:
+            self.takeover = Takeover(self.core, self.sync.dead, self.seed, self.takeover,
+                                     self._replans)
+        except DegradedError:
+            return
+        self.get_logger().warning(f'carrying on from the re-plan\'s start (stranded: '
+                                  f'{self.stranded})')
+        self.stranded = ''
+        self._event('recovered', None)
 
     def _notice_deaths(self, bearings: Bearings) -> None:
         """Peers absent from the bearings are dead (their beacons went dark): carry on."""
@@ -354,7 +374,8 @@ class AgentNode(Node):
             self.takeover = Takeover(self.core, self.sync.dead, self.seed, self.takeover,
                                      self._replans)
         except DegradedError as err:
-            self.takeover = None
+            # It holds still (its last takeover kept) until a plan for the agents left
+            # comes: then it believes the plan's start (_recover).
             self.stranded = str(err)
             self.get_logger().error(f'cannot carry on: {err}; holding still')
             return
@@ -379,8 +400,8 @@ class AgentNode(Node):
         if waypoints is None:
             return
         if whole:
-            self.core.set_plan(waypoints)
-        elif not self.takeover.offer(live, waypoints):
+            self.core.set_plan(waypoints, self._reserves[live])
+        elif not self.takeover.offer(live, waypoints, self._reserves[live]):
             return
         self._event('replan_received', None, self.sync.predicted // STEP_PERIOD_NS
                     if self.sync.predicted is not None else 0,

@@ -30,6 +30,8 @@ measurements and the shared estimates.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -188,8 +190,13 @@ class AgentCore:
 
     # --- the plan (Algorithm 1) --------------------------------------------------------------
 
-    def set_plan(self, waypoints: Waypoints) -> None:
-        """Take the planner's way-points; the first one is the start, so head for the next."""
+    def set_plan(self, waypoints: Waypoints, reserve: Sequence[int] = ()) -> None:
+        """Take the planner's way-points; the first one is the start, so head for the next.
+
+        ``reserve``: the plan's reserve agents (their indices in this core's swarm), whose
+        rods stay free and slack (:attr:`swarm_planner.local_planner.LocalPlanner.reserve`).
+        """
+        self.planner.set_reserve(reserve)
         self.waypoints = [state_from_configuration(self.space, c)
                           for c in waypoints.configurations]
         self.target = min(1, len(self.waypoints) - 1)

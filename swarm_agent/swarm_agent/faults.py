@@ -26,6 +26,7 @@ Pure Python and numpy, no rclpy.
 from __future__ import annotations
 
 import bisect
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -229,14 +230,16 @@ class Takeover:
         x[list(self.live)] = self.core.belief.agents
         return x
 
-    def offer(self, live: tuple[int, ...], waypoints: Waypoints) -> bool:
+    def offer(self, live: tuple[int, ...], waypoints: Waypoints,
+              reserve: Sequence[int] = ()) -> bool:
         """Take a re-plan if it is for exactly the agents alive; tell whether it was taken.
 
-        A later plan for the same agents (a stall's, with no spare left) replaces the first.
+        ``reserve``: the plan's reserve agents' ids. A later plan for the same agents (a
+        stall's, with no spare left) replaces the first.
         """
         if tuple(live) != self.live or waypoints.n_agents != len(self.live):
             return False
-        self.core.set_plan(waypoints)
+        self.core.set_plan(waypoints, [self.live.index(j) for j in reserve])
         return True
 
     def has_plan(self) -> bool:

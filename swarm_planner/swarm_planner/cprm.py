@@ -16,8 +16,9 @@ A way-point is drawn as a load pose and the agents under it at rod length L:
 2. the agents by the inverse kinematics (:meth:`CSpace.initial_state`): agent i at the foot of
    its node's rod of length L, turned from the node's outward direction by an alternating
    twist +-tau_i, tau_i uniform in ``twist`` (default 20-45 deg; straight outward is exactly
-   singular, see the calibration note); for N > 6 the weight picks the six carriers and the
-   free rods get the length L + e dL, e uniform in ``free_extension``;
+   singular, see the calibration note); for N > 6 the weight picks the six carriers (or
+   ``carrying`` fixes them) and the free rods get the length L + e dL, e uniform in
+   ``free_extension``;
 3. rejected if it collides (Sec. V-A), exceeds the tilt bound or has Phi(c) >= Phi_0, and,
    where a carrier in tension lets go (``limits.release_in_tension``), if a carrier is in
    tension: the load would not rest there.
@@ -86,6 +87,9 @@ class SamplerConfig:
         agent 2: +, -, -, +, -, +, -); with the default every way-point would put agents
         3-7 on the other side of their rods, which they cannot cross under, so no arc but
         the failed ones' kept progress connects the start (fig4, kill 2@40).
+    carrying : tuple of int, optional
+        The six carriers of every way-point (default, N > 6: the weight's choice); a plan
+        with a reserve (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`) fixes them.
     """
 
     height: tuple[float, float] = (0.14, 0.26)
@@ -94,6 +98,7 @@ class SamplerConfig:
     tilt_fraction: float = 0.5
     max_tries: int = 200
     sides: tuple[int, ...] | None = None
+    carrying: tuple[int, ...] | None = None
 
 
 #: What a planning budget counts (:attr:`RoadmapConfig.clock`), and its unit in messages.
@@ -307,7 +312,7 @@ class Roadmap:
                                        tilt * np.sin(axis))
             twist = rng.uniform(*cfg.twist, sp.n) * sign
             try:
-                s = sp.initial_state(pose, twist,
+                s = sp.initial_state(pose, twist, carrying=cfg.carrying,
                                      free_extension=rng.uniform(*cfg.free_extension))
             except MoveError as err:
                 self.rejected[err.reason] += 1

@@ -639,6 +639,35 @@ class CSpace:
         self._check_free(s)
         return s
 
+    def sink(self, agents: ArrayLike, pose: LoadPose, carrying: ArrayLike, k: int) -> CState:
+        """Return the state where the load comes down onto rod ``k``: ``carrying`` holds it.
+
+        The load hangs on the five rods of ``carrying`` other than k, at L, and sinks (a
+        one-degree-of-freedom motion) until rod k is at L too. :meth:`state`'s Newton from
+        ``pose`` fails where the sink is long (a reserve's slack of 24 mm, fig4 and oct8free:
+        "no load pose near the given one"), so the motion is followed: rod k's length taken
+        from its length at ``pose`` down to L in steps of at most a tenth of dL, Newton from
+        the last pose at each. Raises :class:`MoveError` as :meth:`state` does.
+        """
+        agents = np.array(agents, dtype=float).reshape(self.n, 2)
+        mask = np.zeros(self.n, bool)
+        mask[_carrying_indices(self.n, carrying)] = True
+        k = int(k)
+        if not mask[k]:
+            raise MoveError('input', f'rod {k} is not among the carrying rods')
+        rows = np.flatnonzero(mask)
+        p, R = pose.position.copy(), pose.rotation.copy()
+        start = float(np.linalg.norm(p + R @ self.b[k] - np.append(agents[k], 0.0)))
+        count = max(1, math.ceil(abs(start - self.L) / (0.1 * self.dL)))
+        lengths = np.full(len(rows), self.L)
+        for ell in np.linspace(start, self.L, count + 1)[1:]:
+            lengths[rows == k] = ell
+            p, R, B = self._solve_pose(agents, p, R, rows, lengths=lengths)
+            if B is None:
+                raise MoveError('unreachable', f'the load cannot come down onto rod {k} '
+                                f'(lost at {ell:.4f} m)')
+        return self.state(agents, LoadPose(p, R), rows)
+
     def nearest_state(self, agents: ArrayLike, pose: LoadPose, carrying: ArrayLike | None = None
                       ) -> CState:
         """Build a state on G near ``agents`` where none holds them exactly (:meth:`state`).
@@ -707,20 +736,23 @@ class CSpace:
         return B[:, :3], B, length
 
     def _solve_pose(self, agents: FloatArray, p: FloatArray, R: FloatArray,
-                    rows: NDArray[np.int64], max_iter: int = 12
+                    rows: NDArray[np.int64], max_iter: int = 12,
+                    lengths: FloatArray | None = None
                     ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """Newton on |l_j| = L for the rods ``rows``, agents held: (p, R, B at the solution).
 
-        B is None when the iteration fails (singular, diverging or not converged).
+        ``lengths`` replaces L, rod by rod. B is None when the iteration fails (singular,
+        diverging or not converged).
         """
         b = self.b[rows]
         grip = np.zeros((len(rows), 3))
         grip[:, :2] = agents[rows]
+        target = self.L if lengths is None else lengths
         for it in range(max_iter + 1):
             a = b @ R.T
             rod = a + (p - grip)
             length = np.sqrt(np.einsum('ij,ij->i', rod, rod))
-            r = length - self.L
+            r = length - target
             err = float(abs(r).max())
             B = _load_block(a, rod, length)
             if err <= self.tol or (it == max_iter and err <= 1e-10):
@@ -752,7 +784,7 @@ class CSpace:
         return -rods[:, :2] / np.linalg.norm(rods, axis=1)[:, None]
 
     def zeta(self, state: CState, i: int, v_i: ArrayLike, gain: float = 1.0,
-             rest: float | None = None) -> FloatArray:
+             rest: float | None = None, hold: bool = False) -> FloatArray:
         """Algorithm 1's objective zeta_i = v_i - gain (l_i - L) grad g_i [m], shape (2,).
 
         ``v_i`` is pi_i(c^(n) - c^(m)), the way-point difference on agent i's coordinates;
@@ -761,10 +793,13 @@ class CSpace:
         ``shortening``). ``rest`` [m] replaces L as the length the term shortens to (a rod
         already shorter is left alone): the local planner's near a way-point that holds the
         rod longer (:meth:`~swarm_planner.local_planner.LocalPlanner.rest_length`).
+        ``hold``: the term also lengthens a rod shorter than ``rest``, holding it there (a
+        reserve's, :attr:`~swarm_planner.local_planner.LocalPlanner.reserve`).
         """
         rods = state.rods[i]
         length = float(np.linalg.norm(rods))
-        excess = max(length - (self.L if rest is None else float(rest)), 0.0)
+        excess = length - (self.L if rest is None else float(rest))
+        excess = excess if hold else max(excess, 0.0)
         return np.asarray(v_i, dtype=float) - gain * excess * (-rods[:2] / length)
 
     def support_forces(self, state: CState) -> FloatArray:

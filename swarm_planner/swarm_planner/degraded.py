@@ -30,8 +30,10 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
   dead ones where they stopped), then 1 if the swarm stalled on its plan (m may then be 0),
   else 0;
 - a **re-plan** (the planner to the agents, ``/planner/replan``, latched): dims ``live``
-  (M), ``waypoint`` (W), ``c`` (5M); data: the live agents' ids, then the way-points of the
-  reduced swarm, one Eq. 5 row each, in the order of ``live``. An agent alive but not in
+  (M), ``waypoint`` (W), ``c`` (5M), ``reserve`` (R); data: the live agents' ids, then the
+  way-points of the reduced swarm, one Eq. 5 row each, in the order of ``live``, then the
+  ids of its reserve agents (``spare_policy='reserve'``; R = 0 otherwise). An agent alive
+  but not in
   ``live`` is **retired** (:data:`SPARE_POLICIES`, :func:`retired_agents`): it lets go of its
   rod and parks, as a dead agent does (its body an obstacle, its beacon dark), and the others
   carry on without it.
@@ -56,7 +58,7 @@ from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, 
 from .cprm import (CLOCKS, goal_state, make_planner, PlanResult, REST_FREE_EXTENSION,
                    Roadmap, RoadmapConfig, SamplerConfig)
 from .cspace import CState, MoveError
-from .local_planner import Arc, LocalPlanner, RECOVERABLE, sides
+from .local_planner import Arc, LocalPlanner, RECOVERABLE, RESERVE_EXTENSION, sides
 
 #: Height [m] of a dead robot's body, an obstacle from then on: the collision model's agent
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
@@ -153,9 +155,13 @@ def settle(planner: LocalPlanner, reduced: Scenario) -> CState:
     so the free rods are tried from the shortest, and the first that holds the load with
     every other rod in [L, L + dL] takes over. (Only the shortest was tried before: in fig4,
     kill 2@40, the beliefs of five of the seven agents left could not settle, "rod 0 is
-    shorter than L", and those agents held still for good.) Where a carrier in tension lets
-    go (the space's ``tension_release``), it does so then, as it would at the sim's next
-    sub-step: the start a re-plan levels and plans from is where the load rests.
+    shorter than L", and those agents held still for good.) The sink is followed down
+    (:meth:`~swarm_planner.cspace.CSpace.sink`): Newton from the pose before it found no
+    pose for a reserve's rod 28 mm slack (oct8free, kill 2@30 and 0@45 under
+    ``spare_policy='reserve'``: five agents left stranded), where the sink reaches it.
+    Where a carrier in tension lets go (the space's ``tension_release``), it does so then,
+    as it would at the sim's next sub-step: the start a re-plan levels and plans from is
+    where the load rests.
 
     Raises
     ------
@@ -171,7 +177,7 @@ def settle(planner: LocalPlanner, reduced: Scenario) -> CState:
     first = None
     for k in candidates:
         try:
-            state = sp.state(agents, pose, np.sort(np.append(held, k)))
+            state = sp.sink(agents, pose, np.sort(np.append(held, k)), k)
         except MoveError as err:
             first = first or err
             continue
@@ -223,20 +229,28 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
       agent's body, say), the first of the other yaws (:data:`GOAL_YAWS`) and twists
       (:data:`GOAL_TWISTS`) that does; the run's goal is the load's position alone.
 
-    Its free rods are :data:`~swarm_planner.cprm.REST_FREE_EXTENSION` of dL beyond L. If no
-    choice is admissible, :func:`swarm_planner.cprm.goal_state`'s goal (which the road map
-    then refuses, saying why).
+    Its free rods are :data:`~swarm_planner.cprm.REST_FREE_EXTENSION` of dL beyond L. With
+    a reserve (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`) the carriers are
+    the others, always, and its rod rests at
+    :data:`~swarm_planner.local_planner.RESERVE_EXTENSION` of dL. If no choice is
+    admissible, :func:`swarm_planner.cprm.goal_state`'s goal (which the road map then
+    refuses, saying why).
     """
     side = sides(start).astype(float)
     side = np.where(side == 0, 1.0, side)
     space = planner.space
     p, R = scenario.goal_pose.position, scenario.goal_pose.rotation
+    if planner.reserve.size:
+        choices = (np.setdiff1d(np.arange(space.n), planner.reserve),)
+        extension = RESERVE_EXTENSION
+    else:
+        choices, extension = (np.flatnonzero(start.carrying), None), REST_FREE_EXTENSION
     for yaw, twist in itertools.product(GOAL_YAWS, GOAL_TWISTS):
         pose = LoadPose(p, rotation_matrix(yaw, 0.0, 0.0) @ R)
-        for carrying in (np.flatnonzero(start.carrying), None):
+        for carrying in choices:
             try:
                 goal = space.initial_state(pose, twist * side, carrying=carrying,
-                                           free_extension=REST_FREE_EXTENSION)
+                                           free_extension=extension)
             except MoveError:
                 continue
             if not planner.violation(goal):
@@ -285,7 +299,15 @@ RESUMES = 1
 #:   re-plan from where it stalled for the same agents (once per set of agents: a plan that
 #:   stalls again is kept). A second death finds a spare while the plan with the spares
 #:   goes well.
-SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall')
+#: - ``'reserve'``: after a death, keep one spare as a *reserve* and retire the others: the
+#:   slackest (:func:`_slackest`), whose rod stays free and slack for the rest of the plan
+#:   (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`; the plan message names
+#:   it, :func:`plan_to_msg`). The six others carry, as under ``'retire'``, so every belief
+#:   agrees with the truth on which rods carry while the beliefs' rod errors stay below the
+#:   reserve's slack; and when a further carrier dies, the load sinks onto the reserve's
+#:   rod, as onto a spare's under ``'keep'``. A stall is planned as under
+#:   ``'retire_on_stall'`` (the reserve, the one spare, is then retired).
+SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall', 'reserve')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
 #: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 / no fault (docs/RESULTS.md, faults, "Session
 #: 10"): the load reached the goal 6 / 8 / 9 of 10 times with it, 5 / 8 / 9 with 'keep',
@@ -328,6 +350,10 @@ def retired_agents(live_now: Iterable[int], planned: Iterable[int]) -> tuple[int
         return ()
     return tuple(sorted(now - plan))
 
+
+#: The range of e of a reserve plan's way-points: the reserve's rod L + e dL
+#: (:func:`replan_roadmap`), about :data:`~swarm_planner.local_planner.RESERVE_EXTENSION`.
+RESERVE_SAMPLED = (RESERVE_EXTENSION - 0.05, RESERVE_EXTENSION + 0.05)
 
 #: The margins a re-plan tries, as fractions of ``limits.inflation``, widest first.
 MARGIN_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.0)
@@ -383,11 +409,16 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
 
     Every agent stands on the side of its node's rod that it stands on in ``start``
     (:class:`~swarm_planner.cprm.SamplerConfig`'s ``sides``, as :func:`held_goal` does for
-    the goal); ``time_limit`` (in the unit of ``clock``) is each query's budget.
+    the goal); ``time_limit`` (in the unit of ``clock``) is each query's budget. With a
+    reserve (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`) every way-point's
+    carriers are the others and the reserve's rod hangs :data:`RESERVE_SAMPLED` of dL beyond L.
     """
     side = sides(start)
-    return Roadmap(planner, reduced.field, 'crawl',
-                   SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side))),
+    sampler = SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side)))
+    if planner.reserve.size:
+        sampler = replace(sampler, free_extension=RESERVE_SAMPLED, carrying=tuple(
+            int(k) for k in np.setdiff1d(np.arange(planner.space.n), planner.reserve)))
+    return Roadmap(planner, reduced.field, 'crawl', sampler,
                    RoadmapConfig(time_limit=time_limit, clock=clock))
 
 
@@ -522,18 +553,19 @@ class Replanner:
     order : {'tilt', 'arrival'}
         Which request of a set first: the least tilted start (the belief with the load
         settled on the agents left), or the first to arrive.
-    spare_policy : {'keep', 'retire', 'retire_on_stall'}
+    spare_policy : {'keep', 'retire', 'retire_on_stall', 'reserve'}
         :data:`SPARE_POLICIES`: with more than six agents left, plan for all of them, or
         retire the spares of the request's settled start and plan for its six carriers (the
         same load pose: the spares' rods are free), or keep them until the swarm stalls and
-        then retire one. A retiring plan solves the request's set and the set with the
-        spares too (the agents ask again once the spares are gone).
+        then retire one, or keep one as a reserve and retire the others. A retiring plan
+        solves the request's set and the set with the spares too (the agents ask again once
+        the spares are gone). The record of a reserve plan names it (``reserve``).
 
     Requests are keyed by :attr:`ReplanRequest.key`: a stall request for a set of dead
-    agents is planned apart from the death's. ``'retire_on_stall'`` plans a stall request
-    without one spare, ``'retire'`` without every spare, and either, with none left, for the
-    same agents (the record's ``mode`` is then ``'keep'``); under ``'keep'`` each fails at
-    once (``error``: the policy), so that every request gets its answer.
+    agents is planned apart from the death's. ``'retire_on_stall'`` and ``'reserve'`` plan a
+    stall request without one spare, ``'retire'`` without every spare, each, with none
+    left, for the same agents (the record's ``mode`` is then ``'keep'``); under ``'keep'``
+    each fails at once (``error``: the policy), so that every request gets its answer.
     """
 
     def __init__(self, scenario: Scenario, seed: int, time_limit: float = REPLAN_TIME_LIMIT,
@@ -588,7 +620,9 @@ class Replanner:
         """
         if key[1]:
             return 'refused' if self.spare_policy == 'keep' else 'retire'
-        return 'retire' if self.spare_policy == 'retire' else 'keep'
+        if self.spare_policy in ('retire', 'reserve'):
+            return self.spare_policy
+        return 'keep'
 
     def records(self) -> list[dict]:
         """Return a copy of every attempt's record (one may still be planning)."""
@@ -654,11 +688,15 @@ class Replanner:
             c = request.configuration
             pose = fit_pose(self.scenario.platform, c)
             reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
-            retired = spares(start, live) if mode == 'retire' else ()
+            retired = spares(start, live) if mode in ('retire', 'reserve') else ()
+            reserve = ()
             if request.stalled and not retired:
                 record['mode'] = 'keep'   # no spare left: from where it stands, as it is
-            elif request.stalled and self.spare_policy == 'retire_on_stall':
+            elif request.stalled and self.spare_policy in ('retire_on_stall', 'reserve'):
                 retired = (_slackest(start, live, retired),)
+            elif mode == 'reserve' and retired:
+                reserve = (_slackest(start, live, retired),)
+                retired = tuple(j for j in retired if j not in reserve)
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
                 # the same pose (the settle re-solves it).
@@ -667,6 +705,9 @@ class Replanner:
                 reduced, _, start = reduce(self.scenario, out, c.agents, start.pose())
                 record['retired'] = list(retired)
             planner, margins = replan_planner(self.scenario, reduced, start)
+            if reserve:
+                planner.set_reserve([live.index(j) for j in reserve])
+                record['reserve'] = list(reserve)
             record['margins'] = margins
             waypoints = self.search(planner, reduced, start, seed, record)
         except (DegradedError, MoveError, RuntimeError) as err:
@@ -871,27 +912,41 @@ def failure_from_msg(msg: Float64MultiArray, n_agents: int) -> RequestKey:
     return tuple(sorted(_ids(data[:-1], n_agents, 'dead'))), bool(data[-1])
 
 
-def plan_to_msg(live: Sequence[int], waypoints: Waypoints) -> Float64MultiArray:
-    """Encode a re-plan of the agents ``live``."""
+def plan_to_msg(live: Sequence[int], waypoints: Waypoints, reserve: Sequence[int] = ()
+                ) -> Float64MultiArray:
+    """Encode a re-plan of the agents ``live``; ``reserve``: its reserve agents' ids."""
     rows = waypoints.as_matrix()
     if rows.shape[1] != 5 * len(live):
         raise ValueError(f'{len(live)} live agents, way-points of {rows.shape[1] // 5}')
+    if not set(reserve) <= set(live):
+        raise ValueError(f'the reserve {list(reserve)} is not among the live agents {list(live)}')
+    if len(live) - len(reserve) < CARRYING_AGENTS:
+        raise ValueError(f'a reserve of {len(reserve)} leaves fewer than six of {len(live)} '
+                         'agents to carry')
     msg = Float64MultiArray()
     msg.layout.dim = _dims(('live', len(live)), ('waypoint', rows.shape[0]),
-                           ('c', rows.shape[1]))
-    msg.data = [*map(float, live), *rows.ravel().tolist()]
+                           ('c', rows.shape[1]), ('reserve', len(reserve)))
+    msg.data = [*map(float, live), *rows.ravel().tolist(), *map(float, sorted(reserve))]
     return msg
 
 
-def plan_from_msg(msg: Float64MultiArray, n_agents: int) -> tuple[tuple[int, ...], Waypoints]:
-    """Decode and validate a re-plan; returns (the live agents' ids, their way-points)."""
-    sizes, data = _layout(msg, ('live', 'waypoint', 'c'))
-    m, w, width = sizes
-    if width != 5 * m or m < CARRYING_AGENTS or w < 1 or m + w * width != data.size:
-        raise ContractError('layout.dim', f'expected sizes (M >= 6, W >= 1, 5M) covering the '
-                            f'data, got {sizes} for {data.size} values')
-    live = data[:m]
-    ids = _ids(live, n_agents, 'live')
+def plan_from_msg(msg: Float64MultiArray, n_agents: int
+                  ) -> tuple[tuple[int, ...], Waypoints, tuple[int, ...]]:
+    """Decode and validate a re-plan.
+
+    Returns the live agents' ids, their way-points and the reserve agents' ids.
+    """
+    sizes, data = _layout(msg, ('live', 'waypoint', 'c', 'reserve'))
+    m, w, width, r = sizes
+    if width != 5 * m or m < CARRYING_AGENTS or w < 1 or m + w * width + r != data.size \
+            or m - r < CARRYING_AGENTS:
+        raise ContractError('layout.dim', f'expected sizes (M >= 6, W >= 1, 5M, R <= M - 6) '
+                            f'covering the data, got {sizes} for {data.size} values')
+    ids = _ids(data[:m], n_agents, 'live')
     if list(ids) != sorted(ids):
         raise ContractError('live', 'agent ids must be increasing')
-    return ids, Waypoints.from_matrix(data[m:].reshape(w, width))
+    reserve = _ids(data[m + w * width:], n_agents, 'reserve')
+    if not set(reserve) <= set(ids) or list(reserve) != sorted(reserve):
+        raise ContractError('reserve', f'expected increasing ids among the live agents '
+                            f'{list(ids)}, got {list(reserve)}')
+    return ids, Waypoints.from_matrix(data[m:m + w * width].reshape(w, width)), reserve

@@ -50,6 +50,15 @@ the released agent moves as a free agent; its rod lengthens. A carrier that must
 way-point also hands over as soon as a free agent that must carry there has its rod near L.
 Arriving with every agent on its way-point position, the carrying set is made the way-point's.
 
+A reserve (issue 7's spare policy ``'reserve'``)
+-----------------------------------------------
+Agents named the :attr:`LocalPlanner.reserve` keep their rods free and slack: a reserve's
+shortening term holds its rod at :data:`RESERVE_EXTENSION` of dL beyond L (from either
+side), and a step that leaves a reserve's rod shorter than L + :data:`RESERVE_MIN_EXTENSION`
+dL, or carrying, is refused (``'reserve'``) unless it was so already and the step does not
+shorten it further, and a carrier that lets go does not hand the load to a reserve. So
+which six rods carry is fixed; when a carrier dies the load sinks onto the reserve's rod.
+
 Targets: the closest congruent configuration
 --------------------------------------------
 For a regular polygon the way-point's N congruent configurations (Sec. V-C: agent i in the
@@ -77,6 +86,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 import math
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -90,10 +100,20 @@ FloatArray = NDArray[np.float64]
 
 #: Reasons for a refused step or a failed arc.
 REASONS = ('collision', 'tilt', 'phi', 'floor', 'overextended', 'blocked', 'singular',
-           'unreachable', 'stalled', 'max_steps', 'branch', 'invalid_start', 'invalid_target')
+           'unreachable', 'reserve', 'stalled', 'max_steps', 'branch', 'invalid_start',
+           'invalid_target')
 #: The bounds that a configuration on estimates may lie beyond and recover from
 #: (:meth:`LocalPlanner.relaxed_bounds`): the tilt, the floor, Phi.
 RECOVERABLE = ('tilt', 'floor', 'phi')
+#: A reserve's rod rests at L + this dL (:attr:`LocalPlanner.reserve`): 12 mm in fig4. A
+#: compromise: the agents' beliefs of the rods are off by 1-4 cm (fig4 without a fault, the
+#: beliefs' load nodes 21 / 43 mm off at p50 / p90; docs/RESULTS.md, faults, "Session
+#: 17"), and the longer the slack the farther the load sinks onto the rod when a carrier
+#: dies, or does not reach it: oct8free, kill 2@30 and 4@45, a reserve 28 mm slack was not
+#: caught (the five rods left reach a singular pose with its rod 7.5 mm slack).
+RESERVE_EXTENSION = 0.2
+#: A step may not leave a reserve's rod shorter than L + this dL (6 mm in fig4).
+RESERVE_MIN_EXTENSION = 0.1
 
 
 @dataclass(frozen=True)
@@ -363,12 +383,14 @@ class LocalPlanner:
     shortening : float
         The weight of zeta_i's rod-shortening term (default 1: Algorithm 1 as printed; the
         agents stepping on their estimates use :data:`swarm_agent.core.SHORTENING_GAIN`).
+    reserve : sequence of int
+        The agents whose rods stay free and slack (the module docstring; :meth:`set_reserve`).
     """
 
     def __init__(self, space: CSpace, world: CollisionWorld, limits: Limits, *,
                  crawl: bool = True, release: bool = True,
                  crawl_margin: float | None = None, leash: float | None = -1.0,
-                 shortening: float = 1.0) -> None:
+                 shortening: float = 1.0, reserve: Sequence[int] = ()) -> None:
         if not (math.isfinite(shortening) and shortening >= 0.0):
             raise ValueError(f'shortening must be finite and >= 0, got {shortening}')
         if world.n_agents != space.n:
@@ -400,6 +422,33 @@ class LocalPlanner:
         #: The bounds of the step being planned (None: :attr:`bounds`; see
         #: :meth:`relaxed_bounds`).
         self._bounds: Bounds | None = None
+        #: The reserve agents' indices, increasing (the module docstring).
+        self.reserve: NDArray[np.int64] = np.zeros(0, np.int64)
+        self.set_reserve(reserve)
+
+    def set_reserve(self, reserve: Sequence[int]) -> None:
+        """Name the reserve agents (none: ``()``); at least six others must be left to carry."""
+        ids = sorted({int(k) for k in reserve})
+        if len(ids) != len(reserve) or any(not 0 <= k < self.space.n for k in ids):
+            raise ValueError(f'reserve must be distinct agents in 0..{self.space.n - 1}, got '
+                             f'{list(reserve)}')
+        if self.space.n - len(ids) < CARRYING_AGENTS:
+            raise ValueError(f'a reserve of {len(ids)} leaves fewer than {CARRYING_AGENTS} of '
+                             f'{self.space.n} agents to carry')
+        self.reserve = np.asarray(ids, dtype=np.int64)
+
+    def reserve_slack(self, state: CState) -> FloatArray:
+        """Return each reserve's rod slack l_r - L [m] (0 for one that carries)."""
+        r = self.reserve
+        return np.where(state.carrying[r], 0.0, state.rod_lengths[r] - self.space.L)
+
+    def _reserve_shrinks(self, before: CState, after: CState) -> bool:
+        """Tell whether a step leaves a reserve's rod too short, and shorter than before."""
+        if not self.reserve.size:
+            return False
+        slack = self.reserve_slack(after)
+        low = slack < RESERVE_MIN_EXTENSION * self.space.dL
+        return bool(np.any(low & (slack < self.reserve_slack(before) - 1e-12)))
 
     # -- validity -----------------------------------------------------------------------
 
@@ -455,6 +504,8 @@ class LocalPlanner:
         except MoveError as exc:
             return None, exc.reason, (), ()
         s = move.state
+        if self._reserve_shrinks(state, s):
+            return None, 'reserve', (), ()
         # J_C depends on the carriers only: a free agent's move keeps Phi.
         load_moved = bool(state.carrying[i]) or bool(move.grasped) or bool(move.released)
         why = self.violation(s, check_phi=load_moved, bounds=self._bounds)
@@ -526,7 +577,8 @@ class LocalPlanner:
             desired = v_i.copy()                   # the last step: exactly onto it
         else:
             zeta = self.space.zeta(state, i, v_i, self.shortening,
-                                   rest=self.rest_length(state, i, target))
+                                   rest=self.rest_length(state, i, target),
+                                   hold=bool(np.any(self.reserve == i)))
             nz = float(np.hypot(zeta[0], zeta[1]))
             desired = self.eps * (zeta / nz if nz > 1e-12 else v_i / dist)
         if self.release and state.carrying[i] and not target.carrying[i]:
@@ -566,10 +618,13 @@ class LocalPlanner:
         can lie up to e / h away, somewhat beyond this zone (whether that happened in the
         runs of docs/RESULTS.md, "Session 8", was not checked). Inside the zone, zeta_i =
         (I + gain grad g_i grad g_i^T) v_i to first order, which heads for the way-point.
+        A reserve's rod rests at L + :data:`RESERVE_EXTENSION` dL outside that zone.
         """
         rest = float(np.linalg.norm(target.rods[i]))
         near = float(np.linalg.norm(target.agents[i] - state.agents[i])) \
             <= rest - self.space.L + self.eps
+        if np.any(self.reserve == i) and not near:
+            return self.space.L + RESERVE_EXTENSION * self.space.dL
         return rest if near and rest > self.space.L else self.space.L
 
     def _released(self, step: AgentStep, settled: CState, i: int, j: int, why: str
@@ -737,8 +792,11 @@ class LocalPlanner:
         return s2
 
     def _releases(self, state: CState, i: int) -> list[tuple[CState, int]]:
-        """Carrier i lets go: the settled states for each free agent that can take over."""
-        free = np.flatnonzero(~state.carrying)
+        """Carrier i lets go: the settled states for each free agent that can take over.
+
+        A reserve does not take over (the module docstring).
+        """
+        free = np.setdiff1d(np.flatnonzero(~state.carrying), self.reserve)
         ell = state.rod_lengths
         out = []
         for j in free[np.argsort(ell[free])]:

@@ -162,7 +162,7 @@ class PlannerNode(Node):
                         ': every request failed'))
                     self.failed_pub.publish(failure_to_msg(request.dead, request.stalled))
                 continue
-            self.replan_pub.publish(plan_to_msg(live, waypoints))
+            self.replan_pub.publish(plan_to_msg(live, waypoints, record.get('reserve', ())))
             self.get_logger().info(f're-planned for agents {list(live)}: '
                                    f'{len(waypoints.configurations)} way-points in '
                                    f'{record["planning_s"]:.1f} s')

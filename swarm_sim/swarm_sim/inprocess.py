@@ -40,7 +40,7 @@ import numpy as np
 from swarm_agent.core import AgentCore, DEFAULT_ESTIMATOR, STALL_TURNS
 from swarm_agent.faults import StallWatch, Takeover
 from swarm_msgs_py.types import AgentEstimate, PlanarStep, Scenario, STEP_PERIOD_NS, Waypoints
-from swarm_planner.degraded import DegradedError, Replanner, retired_agents
+from swarm_planner.degraded import DegradedError, live_agents, Replanner, retired_agents
 
 from .faults import FaultWorld
 from .world import SimWorld
@@ -145,6 +145,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     watches = [StallWatch(i) for i in range(n)]
     arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
     heard: dict[tuple[int, ...], Waypoints] = {}    # the newest plan arrived, by its agents
+    reserves: dict[tuple[int, ...], tuple[int, ...]] = {}   # and its reserve agents
     limit = max_steps or scenario.limits.max_steps
     out = InProcessRun(summary={})
     shared: dict[int, AgentEstimate] = {
@@ -158,15 +159,18 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             i = int(i)
             core = agents[i]
             gone = set(range(n)) - set(bearings.peer_ids.tolist()) - {i} - dead[i]
-            if gone and not stranded[i]:
+            if gone:
                 dead[i] |= gone
                 out.events.append({'event': 'dead', 'agent': i, 'peers': sorted(gone),
                                    'step': world.k})
+            if gone and not stranded[i]:
                 try:
                     takeovers[i] = Takeover(core, dead[i], seed, takeovers[i], heard)
                     replanner.request(takeovers[i].request)
                 except DegradedError as err:
-                    takeovers[i], stranded[i] = None, True
+                    # It holds still (its last takeover kept) until a plan for the agents
+                    # left comes: then it believes the plan's start (Takeover's ``plans``).
+                    stranded[i] = True
                     out.events.append({'event': 'stranded', 'agent': i, 'step': world.k,
                                        'error': str(err)})
             core.update(bearings, {j: e for j, e in shared.items()
@@ -174,14 +178,15 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         for record, live, waypoints in replanner.run():
             out.events.append({'event': 'replan', 'step': world.k, **record})
             if waypoints is not None:
-                arriving.append((world.k + replan_delay, live, waypoints))
+                arriving.append((world.k + replan_delay, live, waypoints,
+                                 tuple(record.get('reserve', ()))))
         if any(replanner.exhausted(d) and world.give_up(d) for d in world.replan_sets()):
             # Every request failed: nobody moves again (the sim node's no_plan).
             out.events.append({'event': 'no_plan', 'step': world.k, 'dead': world.no_plan})
             break
         due = [a for a in arriving if a[0] <= world.k]
         arriving = [a for a in arriving if a[0] > world.k]
-        for _, live, waypoints in due:
+        for _, live, waypoints, reserve in due:
             # A plan without some live agents retires them (the sim node's _on_replan):
             # they let go and park; the others see their beacons go dark next step.
             for j in retired_agents(world.live, live):
@@ -189,17 +194,25 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 out.events.append({'event': 'retired', 'agent': j, 'step': world.k})
             if world.fallen:
                 break
-            heard[live] = waypoints
+            heard[live], reserves[live] = waypoints, reserve
+            for i in live:
+                if stranded[i] and tuple(live_agents(n, dead[i])) == live:
+                    try:
+                        takeovers[i] = Takeover(agents[i], dead[i], seed, takeovers[i], heard)
+                    except DegradedError:
+                        continue
+                    stranded[i] = False
+                    out.events.append({'event': 'recovered', 'agent': i, 'step': world.k})
             # A plan for the agents that carry now replaces theirs (a stall's, with no spare
             # left to retire), as the agent node takes it.
             for i in live:
                 if takeovers[i] is not None:
-                    takeovers[i].offer(live, waypoints)
+                    takeovers[i].offer(live, waypoints, reserve)
                 elif live == tuple(range(n)) and not stranded[i]:
-                    agents[i].set_plan(waypoints)
+                    agents[i].set_plan(waypoints, reserve)
         for take in takeovers:
             if take is not None and not take.has_plan() and take.live in heard:
-                take.offer(take.live, heard[take.live])
+                take.offer(take.live, heard[take.live], reserves[take.live])
         if world.reached() or world.fallen or world.k >= limit:
             break
         peers_now = dict(shared)

@@ -7,7 +7,7 @@
                  [--fault kill:AGENT@STEP | silence:AGENT@STEP+STEPS | drop:P ...]
                  [--liveness-timeout S] [--turn-timeout S] [--replan-time-limit T]
                  [--replan-clock steps|cpu|wall]
-                 [--spare-policy keep|retire|retire_on_stall] [--stall-turns N]
+                 [--spare-policy keep|retire|retire_on_stall|reserve] [--stall-turns N]
 
 Starts ``sim``, ``planner`` and one ``agent`` process per robot (no ros2 launch), each in its
 own session and all in one ROS domain of their own; records every topic of that domain into a

@@ -347,7 +347,7 @@ class SimNode(Node):
 
     def _on_replan(self, msg: Float64MultiArray) -> None:
         try:
-            live, _ = plan_from_msg(msg, self.n)
+            live, _, _ = plan_from_msg(msg, self.n)
         except ContractError:
             return
         # A plan that leaves live agents out retires them (the planner's spare_policy): they

@@ -1,8 +1,11 @@
 """swarm_planner.cspace: G, its gradients, K_G, Eq. 6-7, J_C and Phi, congruent configurations."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import Configuration, LoadPose, PlatformSpec
 from swarm_planner.cprm import make_planner, start_state
 from swarm_planner.cspace import (J_C, CSpace, MoveError, closest_congruent,
@@ -312,3 +315,28 @@ def test_the_nearest_state_holds_exact_agents_and_fits_the_others_onto_g() -> No
     np.testing.assert_allclose(foot[:, 0] * before[:, 1] - foot[:, 1] * before[:, 0], 0.0,
                                atol=1e-12)
     assert np.all(np.einsum('ij,ij->i', foot, before) > 0.0)
+
+
+def test_the_load_sinks_onto_a_free_rod_when_a_carrier_lets_go() -> None:
+    """sink follows the five rods' motion until the free rod is at L: the load comes down."""
+    oct8 = load_scenario(Path(__file__).resolve().parent.parent / 'data' / 'oct8free.yaml')
+    space = CSpace(oct8.platform)
+    pose = oct8.start_pose
+    for extension in (0.1, 0.5):
+        s = space.initial_state(pose, np.deg2rad(30.0), free_extension=extension)
+        assert np.flatnonzero(~s.carrying).tolist() == [2, 5]
+        mask = s.carrying.copy()
+        mask[1], mask[5] = False, True             # carrier 1 lets go, rod 5 takes over
+        down = space.sink(s.agents, s.pose(), np.flatnonzero(mask), 5)
+        np.testing.assert_allclose(down.rod_lengths[mask], L, atol=1e-9)
+        np.testing.assert_array_equal(down.agents, s.agents)
+        assert down.position[2] < s.position[2] and down.rotation[2, 2] < 1.0
+        # Where Newton from the pose before finds it too, it is the same pose.
+        same = space.state(s.agents, s.pose(), np.flatnonzero(mask))
+        np.testing.assert_allclose(same.position, down.position, atol=1e-9)
+    # With rod 5 slack by 0.7 dL the five rods left reach a singular pose first: no pose.
+    s = space.initial_state(pose, np.deg2rad(30.0), free_extension=0.7)
+    with pytest.raises(MoveError, match='cannot come down onto rod 5'):
+        space.sink(s.agents, s.pose(), np.flatnonzero(mask), 5)
+    with pytest.raises(MoveError, match='not among the carrying rods'):
+        space.sink(s.agents, s.pose(), np.flatnonzero(s.carrying), 5)

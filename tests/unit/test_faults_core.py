@@ -23,7 +23,7 @@ from swarm_planner.degraded import (DEAD_BODY_HEIGHT, DegradedError, fit_pose,
                                     held_goal, level_and_plan,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
-                                    RESUMES,
+                                    RESERVE_SAMPLED, RESUMES,
                                     retired_agents, spares, without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
@@ -149,9 +149,18 @@ def test_replan_messages_round_trip_and_reject_what_is_malformed(oct8):
     np.testing.assert_array_equal(request.configuration.as_vector(), c.as_vector())
     live = [1, 2, 3, 4, 6, 7]
     wp = Waypoints.from_matrix(np.arange(2 * 30.0).reshape(2, 30))
-    ids, back = plan_from_msg(plan_to_msg(live, wp), 8)
-    assert ids == tuple(live)
+    ids, back, reserve = plan_from_msg(plan_to_msg(live, wp), 8)
+    assert ids == tuple(live) and reserve == ()
     np.testing.assert_array_equal(back.as_matrix(), wp.as_matrix())
+    seven = [0, 1, 3, 4, 5, 6, 7]
+    wp7 = Waypoints.from_matrix(np.arange(2 * 35.0).reshape(2, 35))
+    ids, back, reserve = plan_from_msg(plan_to_msg(seven, wp7, (6,)), 8)
+    assert ids == tuple(seven) and reserve == (6,)
+    np.testing.assert_array_equal(back.as_matrix(), wp7.as_matrix())
+    with pytest.raises(ValueError, match='not among the live agents'):
+        plan_to_msg(seven, wp7, (2,))
+    with pytest.raises(ValueError, match='fewer than six'):
+        plan_to_msg(live, wp, (6,))
 
     bad = request_to_msg(ReplanRequest(2, (0, 5), c))
     bad.data[1] = 9.0   # an unknown dead agent
@@ -179,6 +188,14 @@ def test_replan_messages_round_trip_and_reject_what_is_malformed(oct8):
     bad = plan_to_msg(live, wp)
     bad.data[-1] = float('nan')
     with pytest.raises(ContractError):
+        plan_from_msg(bad, 8)
+    bad = plan_to_msg(seven, wp7, (6,))
+    bad.data[-1] = 2.0   # a reserve that is not in the plan
+    with pytest.raises(ContractError, match='among the live agents'):
+        plan_from_msg(bad, 8)
+    bad = plan_to_msg(live, wp)
+    bad.layout.dim = bad.layout.dim[:3]   # no reserve dimension
+    with pytest.raises(ContractError, match='labelled'):
         plan_from_msg(bad, 8)
 
 
@@ -806,6 +823,50 @@ def test_a_retiring_replan_is_for_the_six_carriers_of_its_start(oct8):
     with pytest.raises(ValueError, match='time_limit'):
         Replanner(oct8, seed=0, time_limit=0.0)
     assert Replanner(oct8, seed=0).clock == 'steps'   # the same search on any machine
+
+
+def test_a_reserve_replan_keeps_the_spare_free_and_slack_along_its_way_points(oct8):
+    request = tilted_request(oct8, 5, 2.0)        # agent 3 dead, its rod free
+    live = tuple(i for i in range(8) if i != 3)
+    _, _, start = reduce(oct8, (3,), request.configuration.agents,
+                         fit_pose(oct8.platform, request.configuration))
+    [spare] = spares(start, live)
+    replanner = Replanner(oct8, seed=0, time_limit=3000.0, spare_policy='reserve')
+    replanner.request(request)
+    [(record, planned, waypoints)] = replanner.run()
+    assert record['status'] == 'published' and record['mode'] == 'reserve', record
+    assert record['reserve'] == [spare] and 'retired' not in record and planned == live
+    r = live.index(spare)
+    L, dL = oct8.platform.rod_length, oct8.platform.rod_slack
+    lo, hi = RESERVE_SAMPLED
+    for c in waypoints.configurations[1:]:
+        ell = np.linalg.norm(c.nodes - np.column_stack([c.agents, np.zeros(len(live))]), axis=1)
+        np.testing.assert_allclose(np.delete(ell, r), L, atol=1e-9)   # the six others carry
+        assert lo * dL - 1e-9 <= ell[r] - L <= hi * dL + 1e-9
+
+
+def test_in_process_the_reserve_catches_the_load_when_a_second_carrier_dies(oct8):
+    plan = load_plan_file(DATA / 'oct8free_plan.json', 8)
+    carrying = {}
+
+    def watch(view):
+        carrying[view.world.world.k] = view.world.carrying().copy()
+
+    run = run_inprocess(oct8, plan, seed=0, kills={2: 30, 4: 45}, observe=watch,
+                        replanner=Replanner(oct8, 0, spare_policy='reserve'))
+    first, second = [e for e in run.events if e['event'] == 'replan']
+    assert first['mode'] == 'reserve' and first['status'] == 'published'
+    [reserve] = first['reserve']
+    assert second['dead'] == [2, 4] and second['status'] == 'published'
+    assert 'reserve' not in second                # six left: no spare
+    # Free in the truth from its plan on, till the carrier's death; then it carries.
+    assert not any(carrying[k][reserve] for k in range(first['step'] + 1, 45))
+    assert all(carrying[k][reserve] for k in carrying if k > 45)
+    # Agents whose beliefs could not settle the load believe the re-plan's start.
+    stranded = {e['agent'] for e in run.events if e['event'] == 'stranded'}
+    assert stranded and stranded == {e['agent'] for e in run.events
+                                     if e['event'] == 'recovered'}
+    assert run.summary['reached'], run.summary
 
 
 def test_in_process_the_spare_retires_and_the_six_carry_the_load_to_the_goal(oct8):

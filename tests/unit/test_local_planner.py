@@ -9,7 +9,8 @@ from swarm_msgs_py.types import Cylinder, LoadPose
 from swarm_planner.cprm import make_planner
 from swarm_planner.cspace import phi as cspace_phi
 from swarm_planner.local_planner import (approach, congruent_shifts, fast_phi, leash_aims,
-                                         relabel, sides)
+                                         relabel, RESERVE_EXTENSION, RESERVE_MIN_EXTENSION,
+                                         sides)
 from swarm_planner_problems import check_path, scenario
 
 
@@ -210,3 +211,58 @@ def test_approach_brings_scattered_agents_round_obstacles_to_their_grasp() -> No
         assert not s.carrying.any()
         for i in range(6):
             assert not planner.world.agent_collides(s.agents, i)
+
+
+def test_a_reserve_keeps_its_rod_slack_and_never_takes_the_load() -> None:
+    """A reserve's rod rests at L + RESERVE_EXTENSION dL, from either side; a step that
+    leaves it shorter than L + RESERVE_MIN_EXTENSION dL is refused, unless it was so already
+    and the step does not shorten it further."""
+    sc = scenario(n=7, max_tilt_deg=6.0)
+    planner = make_planner(sc, shortening=20.0)
+    plain = make_planner(sc, shortening=20.0)
+    sp = planner.space
+    b = sp.initial_state(LoadPose.from_euler([1.2, 1.2, 0.2]), np.deg2rad(30.0),
+                         free_extension=RESERVE_EXTENSION)
+    [k] = np.flatnonzero(~b.carrying)
+    planner.set_reserve([k])
+    assert planner.reserve.tolist() == [k]
+    np.testing.assert_allclose(planner.reserve_slack(b), [RESERVE_EXTENSION * sp.dL])
+    inward = -sp.rod_gradients(b)[k] / np.linalg.norm(sp.rod_gradients(b)[k])
+    # Toward its node, step by step: refused once the slack would fall below the bound,
+    # where the same step without a reserve goes on (the rod still free, above L).
+    s, refused = b, None
+    for _ in range(10):
+        moved, why, _, _ = planner._try_move(s, k, 0.5 * planner.eps * inward)
+        if moved is None:
+            refused = why
+            break
+        s = moved
+    assert refused == 'reserve'
+    assert planner.reserve_slack(s)[0] >= RESERVE_MIN_EXTENSION * sp.dL
+    free, why, _, _ = plain._try_move(s, k, 0.5 * planner.eps * inward)
+    assert why == '' and sp.L < free.rod_lengths[k] < rod_at(sp, RESERVE_MIN_EXTENSION)
+    # Below the bound already (a settled start, a belief): a step that lengthens the rod is
+    # taken, one that shortens it is not.
+    assert planner._try_move(free, k, -0.5 * planner.eps * inward)[0] is not None
+    assert planner._try_move(free, k, 0.2 * planner.eps * inward)[1] == 'reserve'
+    # Its objective holds the rod at L + RESERVE_EXTENSION dL: with no way-point difference
+    # it lengthens a short rod (where a spare's is left alone) and shortens a long one.
+    grad = sp.rod_gradients(free)[k]
+    rest = rod_at(sp, RESERVE_EXTENSION)
+    assert sp.zeta(free, k, np.zeros(2), 20.0, rest=rest, hold=True) @ grad > 0.0
+    np.testing.assert_array_equal(sp.zeta(free, k, np.zeros(2), 20.0, rest=rest), 0.0)
+    far = sp.move_agent(b, k, -0.02 * inward).state
+    assert sp.zeta(far, k, np.zeros(2), 20.0, rest=rest, hold=True) @ grad < 0.0
+    step = planner.agent_step(free, k, b)
+    assert step.mode == 'advance' and step.state.rod_lengths[k] > free.rod_lengths[k]
+    with pytest.raises(ValueError, match='fewer than 6'):
+        planner.set_reserve([0, k])
+    with pytest.raises(ValueError, match='distinct agents'):
+        planner.set_reserve([7])
+    planner.set_reserve(())
+    assert planner._try_move(free, k, 0.2 * planner.eps * inward)[1] == ''
+
+
+def rod_at(space, e: float) -> float:
+    """L + e dL [m]."""
+    return space.L + e * space.dL
