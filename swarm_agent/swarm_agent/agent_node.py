@@ -405,9 +405,12 @@ class AgentNode(Node):
             return
         self._event('replan_received', None, self.sync.predicted // STEP_PERIOD_NS
                     if self.sync.predicted is not None else 0,
-                    waypoints=len(waypoints.configurations))
+                    waypoints=len(waypoints.configurations),
+                    reserve=list(self._reserves[live]))
         self.get_logger().info(f're-plan received for agents {list(live)}: '
-                               f'{len(waypoints.configurations)} way-points')
+                               f'{len(waypoints.configurations)} way-points'
+                               + (f', reserve {list(self._reserves[live])}'
+                                  if self._reserves[live] else ''))
 
     def _check_deadline(self) -> None:
         """Steady timer: expire an update that waited longer than ``liveness_timeout``."""

@@ -75,14 +75,15 @@ def read_report(out: Path, result: subprocess.CompletedProcess) -> dict:
 
 # --- an agent dies ---------------------------------------------------------------------------
 
+@pytest.mark.parametrize('policy', ['retire_on_stall', 'reserve'])
 def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
-        oct8, oct8_plan, domain_id, tmp_path):
+        oct8, oct8_plan, domain_id, tmp_path, policy):
     dead, at, limit = 2, 12, 35
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(oct8_plan), '--max-steps', str(limit), '--fault',
                           f'kill:{dead}@{at}', '--liveness-timeout', '1', '--turn-timeout',
-                          '3', '--replan-time-limit', '2000')
+                          '3', '--replan-time-limit', '2000', '--spare-policy', policy)
     report = read_report(out, result)
     # The sim: the agent died once, by the turn deadline, at the step it was killed in.
     lost = report['agents_lost']
@@ -103,6 +104,13 @@ def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
         assert agent['dead'] == [dead] and not agent['stranded']
     replans = report['replan_details']   # one attempt per request tried, all for this death
     assert replans and all(r['dead'] == [dead] for r in replans)
+    if policy == 'reserve':
+        # The plan names its reserve, the spare, and every agent's planner took it.
+        [plan] = [r for r in replans if r['status'] == 'published']
+        assert plan['mode'] == 'reserve' and len(plan['reserve']) == 1, plan
+        for i, agent in report['agent_results'].items():
+            got = [e for e in agent['events'] if e['event'] == 'replan_received']
+            assert [e['reserve'] for e in got] == [plan['reserve']], (i, got)
     # The bag: its estimates stop, its body stands still; the others share to the end.
     with BagReader(out / 'bag') as bag:
         trace = read_trace(bag, 8)
