@@ -142,7 +142,8 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replan_s': [d.get('planning_s') for d in r['replan_details']],
                      'replan_attempts': [
                          {k: d.get(k) for k in ('requester', 'status', 'planning_s', 'cpu_s',
-                                                'waypoints', 'levelled', 'retired', 'error')
+                                                'waypoints', 'levelled', 'retired', 'reserve',
+                                                'error')
                           if k in d}
                          for d in r['replan_details']],
                      'final_load_error': r['final_load_error'], 'wall_s': r['wall_s'],
@@ -300,10 +301,11 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
                                                         'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
-                                                        'retired', 'error', 'resumed',
-                                                        'vertices', 'time_steps')
+                                                        'retired', 'reserve', 'error',
+                                                        'resumed', 'vertices', 'time_steps')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
+                     'recovered': [e for e in run.events if e['event'] == 'recovered'],
                      'stall_requests': sum(e['event'] == 'stalled' for e in run.events),
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
                      'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
