@@ -306,14 +306,19 @@ RESUMES = 1
 #:   agrees with the truth on which rods carry while the beliefs' rod errors stay below the
 #:   reserve's slack; and when a further carrier dies, the load sinks onto the reserve's
 #:   rod, as onto a spare's under ``'keep'``. A stall is planned as under
-#:   ``'retire_on_stall'`` (the reserve, the one spare, is then retired).
+#:   ``'retire_on_stall'`` (the reserve, the one spare, is then retired). Experimental: in
+#:   oct8free the reserve catches the load at a second death; fig4's near-level poses hold
+#:   two carriers at about zero force, so six fixed carriers are too often in tension
+#:   (which hands the load to the reserve), and kill 2@40 gets no plan (seed 0;
+#:   docs/RESULTS.md, faults, "Session 18").
 SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall', 'reserve')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
 #: seeds 0-9, kill 2@40 / kill 2@40 and 5@80 / no fault (docs/RESULTS.md, faults, "Session
 #: 10"): the load reached the goal 6 / 8 / 9 of 10 times with it, 5 / 8 / 9 with 'keep',
 #: 10 / 0 / - with 'retire'; no load fell with it or with 'keep'. Session 11 (the levelling
 #: in recovery, the floor): 5 / 8 / 10 with it, one load fell (one death, seed 1: the stall's
-#: retired spare carried in the truth).
+#: retired spare carried in the truth). Sessions 16-18 (``aaa458d``): 2 / 8 / 10 with it,
+#: 9 / - / - with 'retire' (whose second death drops the load).
 SPARE_POLICY = 'retire_on_stall'
 
 
