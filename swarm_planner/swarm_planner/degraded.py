@@ -33,10 +33,9 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
   (M), ``waypoint`` (W), ``c`` (5M), ``reserve`` (R); data: the live agents' ids, then the
   way-points of the reduced swarm, one Eq. 5 row each, in the order of ``live``, then the
   ids of its reserve agents (``spare_policy='reserve'``; R = 0 otherwise). An agent alive
-  but not in
-  ``live`` is **retired** (:data:`SPARE_POLICIES`, :func:`retired_agents`): it lets go of its
-  rod and parks, as a dead agent does (its body an obstacle, its beacon dark), and the others
-  carry on without it.
+  but not in ``live`` is **retired** (:data:`SPARE_POLICIES`, :func:`retired_agents`): it
+  lets go of its rod and parks, as a dead agent does (its body an obstacle, its beacon
+  dark), and the others carry on without it.
 """
 
 from __future__ import annotations

@@ -143,7 +143,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     takeovers: list[Takeover | None] = [None] * n
     stranded = [False] * n
     watches = [StallWatch(i) for i in range(n)]
-    arriving: list[tuple[int, tuple[int, ...], Waypoints]] = []   # (step, live, plan)
+    # (step, live, plan, its reserve)
+    arriving: list[tuple[int, tuple[int, ...], Waypoints, tuple[int, ...]]] = []
     heard: dict[tuple[int, ...], Waypoints] = {}    # the newest plan arrived, by its agents
     reserves: dict[tuple[int, ...], tuple[int, ...]] = {}   # and its reserve agents
     limit = max_steps or scenario.limits.max_steps
