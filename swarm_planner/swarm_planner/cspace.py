@@ -644,8 +644,9 @@ class CSpace:
 
         The load hangs on the five rods of ``carrying`` other than k, at L, and sinks (a
         one-degree-of-freedom motion) until rod k is at L too. :meth:`state`'s Newton from
-        ``pose`` fails where the sink is long (a reserve's slack of 24 mm, fig4 and oct8free:
-        "no load pose near the given one"), so the motion is followed: rod k's length taken
+        ``pose`` fails where the sink is long (a rod 28 mm slack: oct8free, kill 2@30 and 0@45
+        under ``spare_policy='reserve'``, "no load pose near the given one"), so the motion is
+        followed: rod k's length taken
         from its length at ``pose`` down to L in steps of at most a tenth of dL, Newton from
         the last pose at each. Raises :class:`MoveError` as :meth:`state` does.
         """
