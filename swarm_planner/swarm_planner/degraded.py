@@ -308,7 +308,7 @@ RESUMES = 1
 #:   ``'retire_on_stall'`` (the reserve, the one spare, is then retired). Experimental: in
 #:   oct8free the reserve catches the load at a second death; fig4's near-level poses hold
 #:   two carriers at about zero force, so six fixed carriers are too often in tension
-#:   (which hands the load to the reserve), and kill 2@40 gets no plan (seed 0;
+#:   (which hands the load to the reserve), and kill 2@40 gets no plan (seeds 0-2;
 #:   docs/RESULTS.md, faults, "Session 18").
 SPARE_POLICIES = ('keep', 'retire', 'retire_on_stall', 'reserve')
 #: The default of :class:`Replanner`, the planner node and ``run_scenario``. fig4 in-process,
