@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_planner.degraded import (_slackest, fit_pose, live_agents, reduce, Replanner,
+from swarm_planner.degraded import (choose_spares, fit_pose, live_agents, reduce, Replanner,
                                     ReplanRequest, replan_planner, replan_roadmap, spares)
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim import scenarios
@@ -58,13 +58,11 @@ def sample(scenario, request: ReplanRequest, policy: str, draws: int, seed: int
     reduced, _, start = reduce(scenario, request.dead, c.agents,
                                fit_pose(scenario.platform, c))
     free = spares(start, live)
-    reserve: tuple[int, ...] = ()
-    if policy == 'retire' and free:
-        out = tuple(sorted(set(request.dead) | set(free)))
+    retired, reserve = choose_spares(start, live, policy, policy=policy)
+    if retired:
+        out = tuple(sorted(set(request.dead) | set(retired)))
         live = tuple(live_agents(scenario.n_agents, out))
         reduced, _, start = reduce(scenario, out, c.agents, start.pose())
-    elif policy == 'reserve' and free:
-        reserve = (_slackest(start, live, free),)
     planner, _ = replan_planner(scenario, reduced, start)
     planner.set_reserve([live.index(j) for j in reserve])
     roadmap = replan_roadmap(planner, reduced, start, 1.0)

@@ -240,8 +240,7 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     space = planner.space
     p, R = scenario.goal_pose.position, scenario.goal_pose.rotation
     if planner.reserve.size:
-        choices = (np.setdiff1d(np.arange(space.n), planner.reserve),)
-        extension = RESERVE_EXTENSION
+        choices, extension = (planner.fixed_carriers(),), RESERVE_EXTENSION
     else:
         choices, extension = (np.flatnonzero(start.carrying), None), REST_FREE_EXTENSION
     for yaw, twist in itertools.product(GOAL_YAWS, GOAL_TWISTS):
@@ -343,6 +342,26 @@ def _slackest(state: CState, live: Sequence[int], free: Sequence[int]) -> int:
     return max(free, key=lambda j: (lengths[list(live).index(j)], -j))
 
 
+def choose_spares(start: CState, live: Sequence[int], mode: str, stalled: bool = False,
+                  policy: str = SPARE_POLICY) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Return (retired, reserve): the spares of ``start`` that a re-plan retires and keeps.
+
+    ``mode`` is the attempt's (:meth:`Replanner._mode`), ``policy`` the spare policy: under
+    ``'retire'`` every spare retires; a stall under ``'retire_on_stall'`` or ``'reserve'``
+    retires the slackest (:func:`_slackest`); a death under ``'reserve'`` keeps the slackest
+    as the reserve and retires the others; ``'keep'`` retires none.
+    """
+    free = spares(start, live) if mode in ('retire', 'reserve') else ()
+    if not free:
+        return (), ()
+    if stalled and policy in ('retire_on_stall', 'reserve'):
+        return (_slackest(start, live, free),), ()
+    if mode == 'reserve':
+        reserve = _slackest(start, live, free)
+        return tuple(j for j in free if j != reserve), (reserve,)
+    return free, ()
+
+
 def retired_agents(live_now: Iterable[int], planned: Iterable[int]) -> tuple[int, ...]:
     """Return the agents that a re-plan for ``planned`` retires, of those alive ``live_now``.
 
@@ -420,8 +439,8 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
     side = sides(start)
     sampler = SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side)))
     if planner.reserve.size:
-        sampler = replace(sampler, free_extension=RESERVE_SAMPLED, carrying=tuple(
-            int(k) for k in np.setdiff1d(np.arange(planner.space.n), planner.reserve)))
+        sampler = replace(sampler, free_extension=RESERVE_SAMPLED,
+                          carrying=planner.fixed_carriers())
     return Roadmap(planner, reduced.field, 'crawl', sampler,
                    RoadmapConfig(time_limit=time_limit, clock=clock))
 
@@ -692,15 +711,10 @@ class Replanner:
             c = request.configuration
             pose = fit_pose(self.scenario.platform, c)
             reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
-            retired = spares(start, live) if mode in ('retire', 'reserve') else ()
-            reserve = ()
+            retired, reserve = choose_spares(start, live, mode, request.stalled,
+                                             self.spare_policy)
             if request.stalled and not retired:
                 record['mode'] = 'keep'   # no spare left: from where it stands, as it is
-            elif request.stalled and self.spare_policy in ('retire_on_stall', 'reserve'):
-                retired = (_slackest(start, live, retired),)
-            elif mode == 'reserve' and retired:
-                reserve = (_slackest(start, live, retired),)
-                retired = tuple(j for j in retired if j not in reserve)
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
                 # the same pose (the settle re-solves it).

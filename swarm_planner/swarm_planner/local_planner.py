@@ -437,6 +437,12 @@ class LocalPlanner:
                              f'{self.space.n} agents to carry')
         self.reserve = np.asarray(ids, dtype=np.int64)
 
+    def fixed_carriers(self) -> tuple[int, ...] | None:
+        """Return the six carriers that a reserve fixes (the others), or None without one."""
+        if not self.reserve.size:
+            return None
+        return tuple(int(k) for k in np.setdiff1d(np.arange(self.space.n), self.reserve))
+
     def reserve_slack(self, state: CState) -> FloatArray:
         """Return each reserve's rod slack l_r - L [m] (0 for one that carries)."""
         r = self.reserve
