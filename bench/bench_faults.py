@@ -10,8 +10,8 @@
         --seed 3 --repeats 5 --json OUT.json
     .venv/bin/python bench/bench_faults.py inprocess --scenario fig4 --plan PLAN.json \
         --seeds 0-9 [--kill 2@40 ...] [--max-steps N] \
-        [--spare-policy keep|retire|retire_on_stall|reserve] [--replan-time-limit STEPS] \
-        [--progress-every STEPS] [--json OUT]
+        [--spare-policy keep|retire|retire_on_stall|reserve] [--spare-turns TURNS] \
+        [--replan-time-limit STEPS] [--progress-every STEPS] [--json OUT]
 
 Every run is a real ``run_scenario`` (sim, planner, one agent process each, a bag), one after
 the other, in a ROS domain of its own; a plan file fixes the plan so that only the fault
@@ -291,7 +291,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                       f'{time.monotonic() - tic:.0f} s', file=sys.stderr, flush=True)
 
         run = run_inprocess(scenario, plan, seed=seed, max_steps=args.max_steps, kills=kills,
-                            replanner=replanner, observe=progress)
+                            replanner=replanner, spare_turns=args.spare_turns,
+                            observe=progress)
         s = run.summary
         runs.append({'seed': seed, 'reached': s['reached'], 'reason': s['reason'],
                      'steps': s['steps'], 'final_load_error': s['final_load_error'],
@@ -307,12 +308,14 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'recovered': [e for e in run.events if e['event'] == 'recovered'],
                      'stall_requests': sum(e['event'] == 'stalled' for e in run.events),
+                     'spare_expired': [e for e in run.events
+                                       if e['event'] == 'spare_expired'][:1],
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
                      'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1], default=int), flush=True)
     reached = [r for r in runs if r['reached']]
     return {'kills': args.kill or [], 'spare_policy': args.spare_policy,
-            'replan_time_limit': args.replan_time_limit,
+            'spare_turns': args.spare_turns, 'replan_time_limit': args.replan_time_limit,
             'runs': runs,
             'reached': len(reached), 'of': len(runs),
             'steps_when_reached': [r['steps'] for r in reached],
@@ -342,6 +345,9 @@ def main() -> None:
             p.add_argument('--spare-policy', choices=SPARE_POLICIES, default=SPARE_POLICY,
                            help='what a re-plan does with the spare agents (live runs: '
                            'run_scenario --spare-policy, after --extra)')
+            p.add_argument('--spare-turns', type=int, default=None, metavar='TURNS',
+                           help='turns a swarm reduced by a fault keeps its spares on its '
+                           'plan before it asks to retire one (default: till it stalls)')
             p.add_argument('--progress-every', type=int, default=250, metavar='STEPS',
                            help='a progress line on stderr every STEPS time-steps')
             p.add_argument('--replan-time-limit', type=float, default=REPLAN_TIME_LIMIT,

@@ -159,6 +159,9 @@ class AgentCore:
         #: Turns in a row without progress toward the way-point (:data:`STALL_TURNS`).
         self.idle_turns = 0
         self._best_gap = np.inf
+        #: Turns taken on the current plan (:meth:`set_plan` counts afresh): how long a
+        #: reduced swarm has kept its spares (:class:`swarm_agent.faults.StallWatch`).
+        self.plan_turns = 0
 
     # --- the filter (Sec. III) ---------------------------------------------------------------
 
@@ -200,7 +203,7 @@ class AgentCore:
         self.waypoints = [state_from_configuration(self.space, c)
                           for c in waypoints.configurations]
         self.target = min(1, len(self.waypoints) - 1)
-        self.idle_turns, self._best_gap = 0, np.inf
+        self.idle_turns, self._best_gap, self.plan_turns = 0, np.inf, 0
 
     def has_plan(self) -> bool:
         """Tell whether the way-points have arrived."""
@@ -209,6 +212,7 @@ class AgentCore:
     def turn(self, peers: dict[int, AgentEstimate]) -> NDArray[np.float64]:
         """Return this turn's step d_i [m], from the belief built on the shared estimates."""
         self._believe(peers)
+        self.plan_turns += 1
         target = self.waypoints[self.target]
         if self._arrived(target) and self.target < len(self.waypoints) - 1:
             self.target += 1

@@ -31,8 +31,8 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_msgs_py.types import (AgentEstimate, Configuration, LoadPose, Scenario,
-                                 STEP_PERIOD_NS, Waypoints)
+from swarm_msgs_py.types import (AgentEstimate, CARRYING_AGENTS, Configuration, LoadPose,
+                                 Scenario, STEP_PERIOD_NS, Waypoints)
 from swarm_planner.cspace import MoveError
 from swarm_planner.degraded import (DegradedError, fit_pose, live_agents, reduce, ReplanRequest,
                                     without_agents)
@@ -266,15 +266,32 @@ class Takeover:
 class StallWatch:
     """Agent i's stall requests: at most one per set of dead agents (the empty set included).
 
+    A stall request is sent when the agent counts the swarm stalled on its plan, or, with
+    ``spare_turns``, when a swarm reduced by a fault with a spare (more than six agents
+    left) has taken ``spare_turns`` turns on its plan: under the planner's
+    ``spare_policy='retire_on_stall'`` either retires one spare. The spare then has served
+    its purpose, a second death's stand-in while the plan after the first began, and six
+    rigid carriers take the rest of the way (fig4, kill 2@40: seven agents with one spare
+    reached the goal 2 of 10 times, six 9 of 10; docs/RESULTS.md, faults, "Session 19").
+
     Parameters
     ----------
     agent_id : int
+    spare_turns : int, optional
+        Turns on a reduced swarm's plan after which it asks to retire a spare (None: it
+        asks only when it stalls).
     """
 
-    def __init__(self, agent_id: int) -> None:
+    def __init__(self, agent_id: int, spare_turns: int | None = None) -> None:
+        if spare_turns is not None and (isinstance(spare_turns, bool)
+                                        or int(spare_turns) != spare_turns or spare_turns < 0):
+            raise ValueError(f'spare_turns must be a whole number >= 0 or None, got '
+                             f'{spare_turns!r}')
         self.i = int(agent_id)
-        #: The sets of dead agents for which this agent has asked.
-        self.asked: set[tuple[int, ...]] = set()
+        self.spare_turns = None if spare_turns is None else int(spare_turns)
+        #: Why this agent asked, by the set of dead agents it asked for: ``'stalled'`` or
+        #: ``'spare_expired'`` (``spare_turns`` taken).
+        self.asked: dict[tuple[int, ...], str] = {}
 
     def request(self, full: AgentCore, takeover: Takeover | None) -> ReplanRequest | None:
         """Return the stall request to send now, or None.
@@ -284,8 +301,15 @@ class StallWatch:
         """
         mind = full if takeover is None else takeover.core
         dead = () if takeover is None else takeover.dead
-        if not mind.stalled or dead in self.asked:
+        if dead in self.asked:
             return None
-        self.asked.add(dead)
+        if mind.stalled:
+            self.asked[dead] = 'stalled'
+        elif (self.spare_turns is not None and takeover is not None
+              and len(takeover.live) > CARRYING_AGENTS and takeover.has_plan()
+              and mind.plan_turns >= self.spare_turns):
+            self.asked[dead] = 'spare_expired'
+        else:
+            return None
         configuration = full.configuration() if takeover is None else takeover.configuration()
         return ReplanRequest(self.i, dead, configuration, stalled=True)

@@ -109,7 +109,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                   estimator: str = DEFAULT_ESTIMATOR,
                   kills: dict[int, int] | None = None, replan_delay: int = 0,
                   replanner: Replanner | None = None,
-                  stall_turns: int = STALL_TURNS,
+                  stall_turns: int = STALL_TURNS, spare_turns: int | None = None,
                   observe: Callable[[StepView], None] | None = None) -> InProcessRun:
     """Run the scenario in-process from a plan; return the outcome and the traces.
 
@@ -125,6 +125,9 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         ``Replanner(scenario, seed)``, as the planner node's).
     stall_turns : int
         The agents' :attr:`~swarm_agent.core.AgentCore.stall_turns`.
+    spare_turns : int, optional
+        Turns a swarm reduced by a fault keeps its spares on its plan before it asks to
+        retire one (:class:`~swarm_agent.faults.StallWatch`; None: till it stalls).
     observe : callable, optional
         Called after every time-step with a :class:`StepView` (progress lines: a fig4 run
         with a death can take most of an hour; ``bench/bench_trace.py``'s traces). It must
@@ -142,7 +145,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
     dead: list[set[int]] = [set() for _ in range(n)]
     takeovers: list[Takeover | None] = [None] * n
     stranded = [False] * n
-    watches = [StallWatch(i) for i in range(n)]
+    watches = [StallWatch(i, spare_turns) for i in range(n)]
     # (step, live, plan, its reserve)
     arriving: list[tuple[int, tuple[int, ...], Waypoints, tuple[int, ...]]] = []
     heard: dict[tuple[int, ...], Waypoints] = {}    # the newest plan arrived, by its agents
@@ -237,8 +240,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
             if not stranded[i]:
                 stall = watches[i].request(agents[i], takeovers[i])
                 if stall is not None:
-                    out.events.append({'event': 'stalled', 'agent': i, 'step': world.k,
-                                       'dead': list(stall.dead)})
+                    out.events.append({'event': watches[i].asked[stall.dead], 'agent': i,
+                                       'step': world.k, 'dead': list(stall.dead)})
                     replanner.request(stall)
             odometry = world.apply(i, delta, release)
             shared[i] = agents[i].predict(PlanarStep(i, odometry, t_next),
