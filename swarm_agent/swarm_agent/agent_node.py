@@ -46,7 +46,10 @@ Faults (issue 7)
   once per set of dead agents for a plan from where it stands (a stall request,
   :class:`swarm_agent.faults.StallWatch`; the sim holds its clock until the answer); the
   answer under the planner's ``spare_policy`` ``retire_on_stall`` retires a spare, or, with
-  none left, is a plan for the same agents, which replaces the one they are on.
+  none left, is a plan for the same agents, which replaces the one they are on. With
+  ``spare_turns`` >= 0 (-1: never, the default :data:`swarm_agent.faults.SPARE_TURNS`) a
+  swarm reduced by a fault with a spare left asks the same once it has taken that many turns
+  on its plan: the spare is retired while the swarm still goes well.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that
@@ -86,7 +89,8 @@ from swarm_msgs_py.types import (AgentEstimate, Bearings, ContractError, PlanarS
 from swarm_planner.degraded import DegradedError, live_agents, plan_from_msg, request_to_msg
 
 from .core import AgentCore, DEFAULT_ESTIMATOR, ESTIMATORS, STALL_TURNS
-from .faults import aged, Dropper, GATE_CHI2, MahalanobisGate, StallWatch, Takeover
+from .faults import (aged, Dropper, GATE_CHI2, MahalanobisGate, SPARE_TURNS, StallWatch,
+                     Takeover)
 from .sync import StepSync
 
 #: Default liveness deadline [s of wall time]: far above an estimate's latency (about a
@@ -133,6 +137,7 @@ class AgentNode(Node):
         self.declare_parameter('drop_probability', 0.0)
         self.declare_parameter('result_path', '')
         self.declare_parameter('stall_turns', STALL_TURNS)
+        self.declare_parameter('spare_turns', -1 if SPARE_TURNS is None else SPARE_TURNS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.liveness_timeout = self._positive('liveness_timeout')
         self.report_period = self._positive('report_period')
@@ -173,6 +178,10 @@ class AgentNode(Node):
         stall_turns = self.get_parameter('stall_turns').value
         if not stall_turns >= 1:
             raise ValueError(f'parameter stall_turns: must be >= 1, got {stall_turns}')
+        spare_turns = self.get_parameter('spare_turns').value
+        if not spare_turns >= -1:
+            raise ValueError(f'parameter spare_turns: must be >= 0, or -1 for never, got '
+                             f'{spare_turns}')
         self.core = AgentCore(agent_id, scenario, seed=seed, estimator=estimator,
                               stall_turns=stall_turns)
         self.sync = StepSync(agent_id, scenario.n_agents, fixes=self.core.receives_fix)
@@ -184,7 +193,8 @@ class AgentNode(Node):
         self.events: list[dict] = []        # peers lost, found, dead; re-plans
         self.counts: Counter[str] = Counter()   # estimates silenced, dropped, cut off
         self.takeover: Takeover | None = None
-        self.stall_watch = StallWatch(self.agent_id)
+        self.stall_watch = StallWatch(self.agent_id,
+                                      None if spare_turns < 0 else spare_turns)
         self.stranded = ''                  # why this agent can no longer carry, if it cannot
         self.retired = ''                   # why a re-plan left this agent out, if it did
         self._retired_peers: set[int] = set()   # peers that a re-plan left out
@@ -541,10 +551,13 @@ class AgentNode(Node):
         stall = self.stall_watch.request(self.core, self.takeover)
         if stall is not None:
             self.replan_pub.publish(request_to_msg(stall))
-            self._event('stall_requested', None, k, dead=list(stall.dead))
-            self.get_logger().warning(f'step {k}: no progress on the plan for '
-                                      f'{self.core.stall_turns} turns: asking for a plan from '
-                                      'here')
+            why = self.stall_watch.asked[stall.dead]
+            self._event('stall_requested', None, k, dead=list(stall.dead), why=why)
+            self.get_logger().warning(
+                f'step {k}: ' + (f'no progress on the plan for {self.core.stall_turns} turns: '
+                                 'asking for a plan from here' if why == 'stalled' else
+                                 f'{self.stall_watch.spare_turns} turns on the plan with a '
+                                 'spare: asking for a plan without it'))
         return PlanarStep(self.agent_id, delta, stamp_ns, release=core.last_release)
 
     def _reject(self, topic: str, err: ContractError) -> None:

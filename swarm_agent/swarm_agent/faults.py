@@ -263,6 +263,11 @@ class Takeover:
         return self.core.turn(reduced)
 
 
+#: The default of :class:`StallWatch`'s ``spare_turns`` (the agent node's ``spare_turns``,
+#: where -1 stands for None): a reduced swarm keeps its spares till it stalls.
+SPARE_TURNS: int | None = None
+
+
 class StallWatch:
     """Agent i's stall requests: at most one per set of dead agents (the empty set included).
 
@@ -282,7 +287,7 @@ class StallWatch:
         asks only when it stalls).
     """
 
-    def __init__(self, agent_id: int, spare_turns: int | None = None) -> None:
+    def __init__(self, agent_id: int, spare_turns: int | None = SPARE_TURNS) -> None:
         if spare_turns is not None and (isinstance(spare_turns, bool)
                                         or int(spare_turns) != spare_turns or spare_turns < 0):
             raise ValueError(f'spare_turns must be a whole number >= 0 or None, got '

@@ -8,6 +8,7 @@
                  [--liveness-timeout S] [--turn-timeout S] [--replan-time-limit T]
                  [--replan-clock steps|cpu|wall]
                  [--spare-policy keep|retire|retire_on_stall|reserve] [--stall-turns N]
+                 [--spare-turns N]
 
 Starts ``sim``, ``planner`` and one ``agent`` process per robot (no ros2 launch), each in its
 own session and all in one ROS domain of their own; records every topic of that domain into a
@@ -58,6 +59,7 @@ from tqdm import tqdm
 
 from swarm_agent.agent_node import LIVENESS_TIMEOUT
 from swarm_agent.core import DEFAULT_ESTIMATOR, ESTIMATORS, STALL_TURNS
+from swarm_agent.faults import SPARE_TURNS
 from swarm_msgs_py import topics
 from swarm_msgs_py.executor import DirectExecutor
 from swarm_msgs_py.scenario import ScenarioError
@@ -130,6 +132,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help='turns without progress on the plan after which an agent asks for '
                         f'a plan from where the swarm stands (default: the agent node\'s, '
                         f'{STALL_TURNS})')
+    parser.add_argument('--spare-turns', type=int, default=None,
+                        help='turns on its plan after which a swarm reduced by a fault with a '
+                        'spare left asks for a plan without it (-1: never; default: the agent '
+                        f'node\'s, {-1 if SPARE_TURNS is None else SPARE_TURNS})')
     parser.add_argument('--spare-policy', choices=SPARE_POLICIES, default=None,
                         help='what a re-plan does with the spare agents when more than six are '
                         f'left (default: the planner node\'s, {SPARE_POLICY})')
@@ -150,6 +156,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             parser.error(f'--{name.replace("_", "-")} must be > 0, got {value}')
     if args.stall_turns is not None and args.stall_turns < 1:
         parser.error(f'--stall-turns must be >= 1, got {args.stall_turns}')
+    if args.spare_turns is not None and args.spare_turns < -1:
+        parser.error(f'--spare-turns must be >= 0, or -1 for never, got {args.spare_turns}')
     if (args.liveness_timeout or LIVENESS_TIMEOUT) >= (args.turn_timeout or TURN_TIMEOUT):
         parser.error('--liveness-timeout must be below --turn-timeout (a turn may wait for '
                      'one expired update)')
@@ -181,7 +189,8 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
                     replan_clock: str | None = None,
                     estimator: str = DEFAULT_ESTIMATOR,
                     spare_policy: str | None = None,
-                    stall_turns: int | None = None) -> dict[str, list[str]]:
+                    stall_turns: int | None = None,
+                    spare_turns: int | None = None) -> dict[str, list[str]]:
     """Return the argv of every process of a live run: planner, one agent each, sim (last).
 
     ``extra_subscribers`` is how many more subscribers (a recorder) the sim waits for on each
@@ -189,8 +198,8 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
     ``estimator`` is the agents' localization; ``faults`` sets the agents' ``silence`` and
     the publishers' ``drop_probability`` (the kills are the caller's); ``results_dir`` gets
     each agent's and the planner's result file (``<name>.json``); the timeouts, the agents'
-    ``stall_turns`` and the re-plan's budget, clock and ``spare_policy`` are the nodes'
-    defaults unless given.
+    ``stall_turns`` and ``spare_turns`` and the re-plan's budget, clock and ``spare_policy``
+    are the nodes' defaults unless given.
     """
     faults = faults or FaultPlan()
     common = {'scenario': str(scenario_path), 'seed': seed}
@@ -210,6 +219,8 @@ def system_commands(scenario_path: Path, n_agents: int, seed: int, *, max_steps:
             agent['liveness_timeout'] = float(liveness_timeout)
         if stall_turns is not None:
             agent['stall_turns'] = int(stall_turns)
+        if spare_turns is not None:
+            agent['spare_turns'] = int(spare_turns)
         if i in faults.silences:
             agent['silence'] = faults.silences[i].param
             agent['silent_hold'] = faults.silent_hold
@@ -304,7 +315,7 @@ def run(args: argparse.Namespace) -> dict:
                                replan_time_limit=args.replan_time_limit,
                                replan_clock=args.replan_clock,
                                spare_policy=args.spare_policy, stall_turns=args.stall_turns,
-                               estimator=args.estimator)
+                               spare_turns=args.spare_turns, estimator=args.estimator)
     processes: dict[str, NodeProcess] = {}
     kills = dict(faults.kills)          # agent -> step, until done
     killed: dict[str, dict] = {}

@@ -75,15 +75,17 @@ def read_report(out: Path, result: subprocess.CompletedProcess) -> dict:
 
 # --- an agent dies ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize('policy', ['retire_on_stall', 'reserve'])
+@pytest.mark.parametrize('policy, spare_turns', [('retire_on_stall', -1), ('reserve', -1),
+                                                 ('retire_on_stall', 5)])
 def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
-        oct8, oct8_plan, domain_id, tmp_path, policy):
+        oct8, oct8_plan, domain_id, tmp_path, policy, spare_turns):
     dead, at, limit = 2, 12, 35
     out = tmp_path / 'run'
     result = run_scenario(out, domain_id, '--scenario', str(oct8), '--seed', '3', '--plan',
                           str(oct8_plan), '--max-steps', str(limit), '--fault',
                           f'kill:{dead}@{at}', '--liveness-timeout', '1', '--turn-timeout',
-                          '3', '--replan-time-limit', '2000', '--spare-policy', policy)
+                          '3', '--replan-time-limit', '2000', '--spare-policy', policy,
+                          '--spare-turns', str(spare_turns))
     report = read_report(out, result)
     # The sim: the agent died once, by the turn deadline, at the step it was killed in.
     lost = report['agents_lost']
@@ -97,13 +99,26 @@ def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
     else:
         assert report['reason'] in ('goal', 'step_limit') and report['steps'] > at + 5
     # Every other agent saw it vanish from its bearings the next step and asked for a plan.
+    # (A spare retired vanishes likewise to the others.)
     assert report['agent_results_missing'] == [dead]
+    retired = {int(j) for j in report['retired']}
     for i, agent in report['agent_results'].items():
         events = {(e['event'], e['peer']) for e in agent['events']}
         assert ('dead', dead) in events and ('replan_requested', None) in events, (i, agent)
-        assert agent['dead'] == [dead] and not agent['stranded']
+        assert agent['dead'] == sorted({dead} | retired - {int(i)}) and not agent['stranded']
     replans = report['replan_details']   # one attempt per request tried, all for this death
     assert replans and all(r['dead'] == [dead] for r in replans)
+    if spare_turns >= 0:
+        # spare_turns after the death's plan came, each agent asked for one without a spare;
+        # the plan that answered retired the slackest, and the sim took it out.
+        for i, agent in report['agent_results'].items():
+            asked = [e for e in agent['events'] if e['event'] == 'stall_requested']
+            assert [(e['why'], e['dead']) for e in asked] == [('spare_expired', [dead])], i
+        [retire] = [r for r in replans if r['stalled'] and r['status'] == 'published']
+        assert retire['mode'] == 'retire' and len(retire['retired']) == 1, retire
+        assert list(report['retired']) == [str(retire['retired'][0])]
+    else:
+        assert not report['retired']
     if policy == 'reserve':
         # The plan names its reserve, the spare, and every agent's planner took it.
         [plan] = [r for r in replans if r['status'] == 'published']
@@ -111,13 +126,15 @@ def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
         for i, agent in report['agent_results'].items():
             got = [e for e in agent['events'] if e['event'] == 'replan_received']
             assert [e['reserve'] for e in got] == [plan['reserve']], (i, got)
-    # The bag: its estimates stop, its body stands still; the others share to the end.
+    # The bag: its estimates stop, its body stands still; the others (but a retired spare)
+    # share to the end.
     with BagReader(out / 'bag') as bag:
         trace = read_trace(bag, 8)
     steps = sorted(trace.estimates)
     died = lost[str(dead)]['step']
     assert all(np.isnan(trace.estimates[k][dead]).all() for k in steps if k > died)
-    assert all(not np.isnan(np.delete(trace.estimates[k], dead, axis=0)).any() for k in steps)
+    assert all(not np.isnan(np.delete(trace.estimates[k], [dead, *retired], axis=0)).any()
+               for k in steps)
     body = [trace.truth[k][dead] for k in sorted(trace.truth) if k >= died]
     assert len(body) > 5 and np.all(np.stack(body) == body[0])
 

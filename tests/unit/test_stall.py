@@ -125,3 +125,32 @@ def test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stand
     kept = run_inprocess(scenario, wall, seed=3, stall_turns=30, max_steps=run.summary['steps'],
                          replanner=Replanner(scenario, 3, time_limit=2000.0, spare_policy='keep'))
     assert not kept.summary['reached']
+
+
+def test_in_process_a_reduced_swarm_retires_its_spare_after_spare_turns(oct8):
+    """Seven agents with one spare ask, after spare_turns turns on their plan, without it."""
+    scenario, plan = oct8
+    kept = run_inprocess(scenario, plan, seed=0, kills={2: 30}, replanner=Replanner(scenario, 0))
+    assert not [e for e in kept.events if e['event'] == 'spare_expired']
+    assert not kept.summary['retired'] and kept.summary['reached'], kept.summary
+    run = run_inprocess(scenario, plan, seed=0, kills={2: 30}, replanner=Replanner(scenario, 0),
+                        spare_turns=10)
+    death, retire = [e for e in run.events if e['event'] == 'replan']
+    assert death['dead'] == [2] and not death['stalled'] and death['status'] == 'published'
+    asked = [e for e in run.events if e['event'] == 'spare_expired']
+    # Every agent left asks at its tenth turn on the death's plan (its first at the step the
+    # plan came); one plan answers them all, at the next step.
+    assert sorted(e['agent'] for e in asked) == [0, 1, 3, 4, 5, 6, 7]
+    assert {e['step'] for e in asked} == {death['step'] + 9}
+    assert all(e['dead'] == [2] for e in asked)
+    assert retire['stalled'] and retire['status'] == 'published' and retire['mode'] == 'retire'
+    assert retire['step'] == death['step'] + 10 and len(retire['retired']) == 1
+    assert sorted(map(int, run.summary['retired'])) == retire['retired']
+    assert not [e for e in run.events if e['event'] == 'stalled']
+    assert run.summary['reached'], run.summary
+
+
+@pytest.mark.parametrize('turns', [-1, 2.5, True, '3'])
+def test_spare_turns_must_be_a_whole_number(turns):
+    with pytest.raises(ValueError, match='spare_turns'):
+        StallWatch(0, turns)
