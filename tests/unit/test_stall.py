@@ -149,6 +149,25 @@ def test_in_process_a_reduced_swarm_retires_its_spare_after_spare_turns(oct8):
     assert not [e for e in run.events if e['event'] == 'stalled']
     assert run.summary['reached'], run.summary
 
+    class Failing(Replanner):
+        """Searches every request as usual, then fails the stall's."""
+
+        def search(self, planner, reduced, start, seed, record):
+            waypoints = super().search(planner, reduced, start, seed, record)
+            if record['stalled']:
+                raise RuntimeError('no plan (made to fail)')
+            return waypoints
+
+    # A retirement that finds no plan leaves the swarm on its plan with its spare: the run is
+    # the one without spare_turns, bit for bit (a failed re-plan changes nothing).
+    failed = run_inprocess(scenario, plan, seed=0, kills={2: 30},
+                           replanner=Failing(scenario, 0), spare_turns=10)
+    attempts = [e for e in failed.events if e['event'] == 'replan' and e['stalled']]
+    assert len(attempts) == 7 and all(e['status'] == 'failed' for e in attempts)
+    assert not failed.summary['retired']
+    np.testing.assert_array_equal(np.stack(failed.truth), np.stack(kept.truth))
+    assert failed.summary['steps'] == kept.summary['steps']
+
 
 @pytest.mark.parametrize('turns', [-1, 2.5, True, '3'])
 def test_spare_turns_must_be_a_whole_number(turns):
