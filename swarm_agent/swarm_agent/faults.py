@@ -274,10 +274,12 @@ class StallWatch:
     A stall request is sent when the agent counts the swarm stalled on its plan, or, with
     ``spare_turns``, when a swarm reduced by a fault with a spare (more than six agents
     left) has taken ``spare_turns`` turns on its plan: under the planner's
-    ``spare_policy='retire_on_stall'`` either retires one spare. The spare then has served
-    its purpose, a second death's stand-in while the plan after the first began, and six
-    rigid carriers take the rest of the way (fig4, kill 2@40: seven agents with one spare
-    reached the goal 2 of 10 times, six 9 of 10; docs/RESULTS.md, faults, "Session 19").
+    ``spare_policy='retire_on_stall'`` either retires one spare: the spare has been a
+    second death's stand-in while the plan after the first began, and six rigid carriers
+    take the rest of the way. A retirement that finds no plan leaves the swarm on its plan
+    with its spare, and the set's stall request is then spent. fig4, kill 2@40, W = 60: the
+    retirement from mid-way was planned in 4 of 10 seeds, and the load reached the goal in
+    6 of 10 (docs/RESULTS.md, faults, "Session 19").
 
     Parameters
     ----------
