@@ -49,7 +49,8 @@ Faults (issue 7)
   none left, is a plan for the same agents, which replaces the one they are on. With
   ``spare_turns`` >= 0 (-1: never, the default :data:`swarm_agent.faults.SPARE_TURNS`) a
   swarm reduced by a fault with a spare left asks the same once it has taken that many turns
-  on its plan: the spare is retired while the swarm still goes well.
+  on its plan: the spare is retired (if a plan without it is found) while the swarm still
+  goes well.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that

@@ -53,6 +53,8 @@ def one_line_exit(capsys: pytest.CaptureFixture, call, *argv: str) -> str:
     ('bad deadline', ['--liveness-timeout', '0'], 'run_scenario: --liveness-timeout must be'),
     ('deadlines', ['--liveness-timeout', '9', '--turn-timeout', '3'],
      'run_scenario: --liveness-timeout must be below --turn-timeout'),
+    ('bad spare turns', ['--spare-turns', '-2'],
+     'run_scenario: --spare-turns must be >= 0, or -1 for never, got -2'),
     ('bad option', ['--no-such-option'], 'run_scenario: unrecognized arguments'),
 ])
 def test_run_scenario_refuses_bad_options_in_one_line(capsys, tmp_path, case, argv, message):
