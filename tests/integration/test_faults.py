@@ -92,7 +92,10 @@ def test_a_killed_agent_is_dead_to_the_sim_and_the_others_carry_on(
     assert list(lost) == [str(dead)] and lost[str(dead)]['detected_by'] == 'turn_timeout'
     killed = report['faults']['killed'][str(dead)]
     assert at <= killed['clock_step'] <= lost[str(dead)]['step'] <= killed['clock_step'] + 1
-    assert report['takeovers'] == (1 if lost[str(dead)]['carried'] else 0)
+    # A rod took the load over where the dead agent carried (and where a retired spare's rod
+    # carried when it was taken out of the mechanism).
+    carried = 1 if lost[str(dead)]['carried'] else 0
+    assert carried <= report['takeovers'] <= carried + len(report['retired'])
     # The run went on without it (or the load fell, if no rod could take over: said so).
     if report['reason'] == 'load_fell':
         assert report['steps'] == lost[str(dead)]['step'] and lost[str(dead)]['carried']
