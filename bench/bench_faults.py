@@ -18,6 +18,8 @@ the other, in a ROS domain of its own; a plan file fixes the plan so that only t
 differs between runs. ``--scenario`` takes a shipped name or a path (``tests/data/*.yaml``);
 ``--lock FILE`` holds ``flock FILE`` during each run, so that on a shared machine live runs
 take turns run by run; each run records the machine's load average when it ended.
+``--json`` is written after every run of ``kill``, ``repeat`` and ``inprocess`` (the runs so
+far, ``complete: false``) and, with the summary, at the end (``complete: true``).
 
 - ``kill``: per seed, a run with the kills; reports how often the load reaches the goal,
   the steps, the take-overs, the re-plans and how the deaths were detected. A run that left
@@ -118,6 +120,16 @@ def shared_sigma(out: Path, n: int, agent: int) -> tuple[np.ndarray, np.ndarray]
     return np.array(steps)[order], np.array(sigma)[order]
 
 
+def checkpoint(args: argparse.Namespace, runs: list[dict[str, Any]]) -> None:
+    """Write the runs so far to ``--json`` (``complete: false``): a stopped batch keeps them.
+
+    The finished batch overwrites the file with its summary (``complete: true``).
+    """
+    if args.json:
+        partial = {**args.header, 'complete': False, 'runs': runs}
+        args.json.write_text(json.dumps(partial, indent=2, default=int) + '\n')
+
+
 # --- the experiments -----------------------------------------------------------------------------
 
 def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
@@ -134,6 +146,7 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
             runs.append({'seed': seed, 'reached': False, 'reason': 'run_failed',
                          'error': str(err), 'load_1min': os.getloadavg()[0]})
             print(json.dumps(runs[-1]), flush=True)
+            checkpoint(args, runs)
             continue
         runs.append({'seed': seed, 'reached': r['reached'], 'reason': r['reason'],
                      'steps': r['steps'], 'takeovers': r['takeovers'],
@@ -149,6 +162,7 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'final_load_error': r['final_load_error'], 'wall_s': r['wall_s'],
                      'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1]), flush=True)
+        checkpoint(args, runs)
     reached = [r for r in runs if r['reached']]
     return {'kills': args.kill, 'runs': runs, 'reached': len(reached), 'of': len(runs),
             'steps_when_reached': [r['steps'] for r in reached],
@@ -262,6 +276,7 @@ def repeat(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                                             'mean_estimation_error_mm', 'wall_s')},
                      'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1]), flush=True)
+        checkpoint(args, runs)
     steps = [r['steps'] for r in runs]
     return {'seed': args.seed, 'runs': runs, 'all_reached': all(r['reached'] for r in runs),
             'steps_min': min(steps), 'steps_max': max(steps),
@@ -313,6 +328,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),
                      'wall_s': run.wall_s, 'load_1min': os.getloadavg()[0]})
         print(json.dumps(runs[-1], default=int), flush=True)
+        checkpoint(args, runs)
     reached = [r for r in runs if r['reached']]
     return {'kills': args.kill or [], 'spare_policy': args.spare_policy,
             'spare_turns': args.spare_turns, 'replan_time_limit': args.replan_time_limit,
@@ -368,7 +384,8 @@ def main() -> None:
     LOCK = args.lock
     args.scenario_path = scenarios.scenario_path(args.scenario).resolve()
     work = Path(tempfile.mkdtemp(prefix=f'bench_faults-{args.what}-'))
-    result = {'experiment': args.what, 'scenario': str(args.scenario), 'work': str(work),
+    args.header = {'experiment': args.what, 'scenario': str(args.scenario), 'work': str(work)}
+    result = {**args.header, 'complete': True,
               **{'kill': kill, 'silence': silence, 'drop': drop, 'repeat': repeat,
                  'inprocess': inprocess}[args.what](args, work)}
     text = json.dumps(result, indent=2, default=int)
