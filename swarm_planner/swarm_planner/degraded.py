@@ -40,6 +40,7 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, replace
 import itertools
 import threading
@@ -54,7 +55,7 @@ from swarm_msgs_py.geometry import rotation_matrix
 from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, Cylinder,
                                  finite_array, LoadPose, PlatformSpec, Scenario, Waypoints)
 
-from .cprm import (CLOCKS, goal_state, make_planner, PlanResult, REST_FREE_EXTENSION,
+from .cprm import (CLOCKS, make_planner, PlanResult, REST_FREE_EXTENSION,
                    Roadmap, RoadmapConfig, SamplerConfig)
 from .cspace import CState, MoveError
 from .local_planner import Arc, LocalPlanner, RECOVERABLE, RESERVE_EXTENSION, sides
@@ -231,9 +232,16 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     Its free rods are :data:`~swarm_planner.cprm.REST_FREE_EXTENSION` of dL beyond L. With
     a reserve (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`) the carriers are
     the others, always, and its rod rests at
-    :data:`~swarm_planner.local_planner.RESERVE_EXTENSION` of dL. If no choice is
-    admissible, :func:`swarm_planner.cprm.goal_state`'s goal (which the road map then
-    refuses, saying why).
+    :data:`~swarm_planner.local_planner.RESERVE_EXTENSION` of dL.
+
+    Raises
+    ------
+    DegradedError
+        No choice is admissible: the agents' sides admit no goal, and a search from
+        ``start`` cannot succeed (its way-points keep the sides, :func:`replan_roadmap`).
+        (:func:`swarm_planner.cprm.goal_state`'s goal, its sides alternating by index, was
+        returned before: no arc reaches it, and fig4's retirements from mid-way searched for
+        it to the end of their budgets; docs/RESULTS.md, faults, "Session 20".)
     """
     side = sides(start).astype(float)
     side = np.where(side == 0, 1.0, side)
@@ -243,6 +251,7 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
         choices, extension = (planner.fixed_carriers(),), RESERVE_EXTENSION
     else:
         choices, extension = (np.flatnonzero(start.carrying), None), REST_FREE_EXTENSION
+    refused: Counter[str] = Counter()
     for yaw, twist in itertools.product(GOAL_YAWS, GOAL_TWISTS):
         pose = LoadPose(p, rotation_matrix(yaw, 0.0, 0.0) @ R)
         for carrying in choices:
@@ -250,10 +259,15 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
                 goal = space.initial_state(pose, twist * side, carrying=carrying,
                                            free_extension=extension)
             except MoveError:
+                refused['no pose'] += 1
                 continue
-            if not planner.violation(goal):
+            why = planner.violation(goal)
+            if not why:
                 return goal
-    return goal_state(planner, scenario)
+            refused[why] += 1
+    tally = ', '.join(f'{why} {n}' for why, n in refused.most_common())
+    raise DegradedError(f'no admissible goal keeps the agents\' sides {side.astype(int).tolist()} '
+                        f'({tally})')
 
 
 #: What the re-plans' budget counts (:class:`Replanner`'s ``clock``): the local planner's
@@ -360,6 +374,49 @@ def choose_spares(start: CState, live: Sequence[int], mode: str, stalled: bool =
         reserve = _slackest(start, live, free)
         return tuple(j for j in free if j != reserve), (reserve,)
     return free, ()
+
+
+def goal_keeping_retiree(scenario: Scenario, dead: Sequence[int], agents: ArrayLike,
+                         start: CState, live: Sequence[int], proposed: int) -> int:
+    """Return the agent that a re-plan retiring one agent retires: ``proposed`` if it can.
+
+    ``start`` is the settled start of the swarm ``live`` (the agents not ``dead``; ``agents``
+    all N positions), ``proposed`` the spare that :func:`choose_spares` chose. Without it
+    the six left must admit a goal that keeps their sides (:func:`held_goal`), or no search
+    from there can succeed: fig4, kill 2@40, seed 0, 60 turns into the death's plan, the six
+    without the slackest spare stand with two pairs of neighbours on the same side of their
+    rods, and every goal pose has Phi beyond Phi_0 or collides, while without any of four
+    carriers (the load sinking onto that spare's rod) half of them are admissible
+    (docs/RESULTS.md, faults, "Session 20"). So where ``proposed``'s six admit none, the
+    other spares are tried by their slack, then the carriers, the least tilted settled
+    start first (whose release disturbs the load least); the first whose six admit a goal
+    retires. None does: ``proposed`` (its search then fails at once, saying why).
+    """
+    def without(j: int) -> tuple[Scenario, CState] | None:
+        try:
+            reduced, _, state = reduce(scenario, sorted({*dead, j}), agents, start.pose())
+        except DegradedError:
+            return None          # the load cannot settle without it
+        return reduced, state
+
+    def admits_goal(reduced: Scenario, state: CState) -> bool:
+        planner, _ = replan_planner(scenario, reduced, state)
+        try:
+            held_goal(planner, reduced, state)
+        except DegradedError:
+            return False
+        return True
+
+    first = without(proposed)
+    if first is not None and admits_goal(*first):
+        return proposed
+    free = [j for j in spares(start, live) if j != proposed]
+    lengths = dict(zip(live, start.rod_lengths))
+    settled = [(j, without(j)) for j in sorted(free, key=lambda j: (-lengths[j], j))]
+    carriers = [(j, without(j)) for j in live if j not in free and j != proposed]
+    settled += sorted(((j, w) for j, w in carriers if w is not None),
+                      key=lambda jw: (_degrees_tilt(jw[1][1]), jw[0]))
+    return next((j for j, w in settled if w is not None and admits_goal(*w)), proposed)
 
 
 def retired_agents(live_now: Iterable[int], planned: Iterable[int]) -> tuple[int, ...]:
@@ -715,9 +772,13 @@ class Replanner:
                                              self.spare_policy)
             if request.stalled and not retired:
                 record['mode'] = 'keep'   # no spare left: from where it stands, as it is
+            if len(retired) == 1 and not reserve:
+                retired = (goal_keeping_retiree(self.scenario, request.dead, c.agents,
+                                                start, live, retired[0]),)
             if retired:
                 # The spares' rods are free: without them the six carriers hold the load in
-                # the same pose (the settle re-solves it).
+                # the same pose (the settle re-solves it); without a carrier it sinks onto
+                # a spare's rod (goal_keeping_retiree).
                 out = tuple(sorted(set(request.dead) | set(retired)))
                 live = tuple(live_agents(self.scenario.n_agents, out))
                 reduced, _, start = reduce(self.scenario, out, c.agents, start.pose())

@@ -19,8 +19,9 @@ from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractErro
 from swarm_planner.cprm import (goal_state, make_planner, PlanResult, REST_FREE_EXTENSION,
                                 Roadmap, RoadmapConfig, SamplerConfig, start_state,
                                 verify_path)
-from swarm_planner.degraded import (DEAD_BODY_HEIGHT, DegradedError, fit_pose,
-                                    held_goal, level_and_plan,
+from swarm_planner.degraded import (choose_spares, DEAD_BODY_HEIGHT, DegradedError, fit_pose,
+                                    goal_keeping_retiree, held_goal, level_and_plan,
+                                    live_agents,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
                                     RESERVE_SAMPLED, RESUMES,
@@ -589,6 +590,51 @@ def test_the_settled_starts_are_levelled_also_along_the_phi_bound():
         leg = small.level(start, np.random.default_rng(0))
         assert leg.success, (request['requester'], leg.reason)
         check_levelling(small, leg)
+
+
+def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
+    # fig4, seed 0, kill 2@40, spare_turns 60: the seven beliefs at step 100 (recorded:
+    # tests/data/fig4_spare_requests.json). Without the slackest spare, 6, the six stand with
+    # two pairs of neighbours on the same side of their rods, and no goal keeps those sides
+    # (the search that the planner ran for it could not succeed); without a carrier the load
+    # sinks onto rod 6, and the six left admit a goal on their sides.
+    fig4 = scenarios.load('fig4')
+    recorded = json.loads((DATA / 'fig4_spare_requests.json').read_text())
+    dead = tuple(recorded['dead'])
+    live = tuple(live_agents(fig4.n_agents, dead))
+    assert dead == (2,) and len(recorded['requests']) == 7
+    for request in recorded['requests']:
+        c = Configuration.from_vector(request['configuration'])
+        _, _, start = reduce(fig4, dead, c.agents, fit_pose(fig4.platform, c))
+        (proposed,), _ = choose_spares(start, live, 'retire', stalled=True)
+        assert proposed == 6
+        reduced, _, state = reduce(fig4, (2, 6), c.agents, start.pose())
+        planner, _ = replan_planner(fig4, reduced, state)
+        with pytest.raises(DegradedError, match="no admissible goal keeps the agents' sides"):
+            held_goal(planner, reduced, state)
+        chosen = goal_keeping_retiree(fig4, dead, c.agents, start, live, proposed)
+        assert chosen != proposed and start.carrying[live.index(chosen)]
+        reduced, _, state = reduce(fig4, sorted({2, chosen}), c.agents, start.pose())
+        planner, _ = replan_planner(fig4, reduced, state)
+        goal = held_goal(planner, reduced, state)
+        assert planner.violation(goal) == ''
+        np.testing.assert_array_equal(sides(goal), np.where(sides(state) == 0, 1, sides(state)))
+    # The planner retires it: the attempt's record says so (a budget of 1 ns of CPU: the
+    # search stops before its first arc).
+    replanner = Replanner(fig4, seed=0, time_limit=1e-9, clock='cpu')
+    c = Configuration.from_vector(recorded['requests'][0]['configuration'])
+    replanner.request(ReplanRequest(recorded['requests'][0]['requester'], dead, c, True))
+    record, kept, _ = replanner.attempt(replanner.next_request())
+    assert record['retired'] == [chosen] and chosen not in kept and 6 in kept
+
+
+def test_a_spare_whose_six_admit_a_goal_is_the_one_retired(oct8):
+    planner, start = deployment(oct8)
+    reduced, _, settled = reduce(oct8, [2], start.agents, start.pose())
+    live = tuple(live_agents(oct8.n_agents, [2]))
+    (proposed,), _ = choose_spares(settled, live, 'retire', stalled=True)
+    assert not settled.carrying[live.index(proposed)]
+    assert goal_keeping_retiree(oct8, (2,), start.agents, settled, live, proposed) == proposed
 
 
 def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
