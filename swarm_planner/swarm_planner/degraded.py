@@ -307,7 +307,8 @@ RESUMES = 1
 #: - ``'retire_on_stall'``: keep the spares while the plan with them goes on; when the swarm
 #:   stalls on it (an agent's stall request, :attr:`ReplanRequest.stalled`,
 #:   :data:`swarm_agent.core.STALL_TURNS`), re-plan from where it stalled without one spare
-#:   (:func:`_slackest`), and so on at each stall while spares are left; with none left,
+#:   (:func:`_slackest`; or another agent where the six left would admit no goal,
+#:   :func:`goal_keeping_retiree`), and so on at each stall while spares are left; with none left,
 #:   re-plan from where it stalled for the same agents (once per set of agents: a plan that
 #:   stalls again is kept). A second death finds a spare while the plan with the spares
 #:   goes well.
@@ -363,7 +364,8 @@ def choose_spares(start: CState, live: Sequence[int], mode: str, stalled: bool =
     ``mode`` is the attempt's (:meth:`Replanner._mode`), ``policy`` the spare policy: under
     ``'retire'`` every spare retires; a stall under ``'retire_on_stall'`` or ``'reserve'``
     retires the slackest (:func:`_slackest`); a death under ``'reserve'`` keeps the slackest
-    as the reserve and retires the others; ``'keep'`` retires none.
+    as the reserve and retires the others; ``'keep'`` retires none. A lone retiree is then
+    checked by :meth:`Replanner.attempt` (:func:`goal_keeping_retiree`).
     """
     free = spares(start, live) if mode in ('retire', 'reserve') else ()
     if not free:
