@@ -386,8 +386,8 @@ def goal_keeping_retiree(scenario: Scenario, dead: Sequence[int], agents: ArrayL
     all N positions), ``proposed`` the spare that :func:`choose_spares` chose. Without it
     the six left must admit a goal that keeps their sides (:func:`held_goal`), or no search
     from there can succeed: fig4, kill 2@40, seed 0, 60 turns into the death's plan, the six
-    without the slackest spare stand with two pairs of neighbours on the same side of their
-    rods, and every goal pose has Phi beyond Phi_0 or collides, while without any of four
+    without the slackest spare stand with neighbours on the same side of their rods (sides
+    + - - + - -), and every goal pose has Phi beyond Phi_0 or collides, while without any of four
     carriers (the load sinking onto that spare's rod) half of them are admissible
     (docs/RESULTS.md, faults, "Session 20"). So where ``proposed``'s six admit none, the
     other spares are tried by their slack, then the carriers, the least tilted settled
