@@ -51,8 +51,9 @@ from swarm_msgs_py.scenario import load_scenario, ScenarioError
 from swarm_msgs_py.types import ContractError, Waypoints
 
 from .cprm import CLOCKS, make_planner, Roadmap, RoadmapConfig, start_state, goal_state
-from .degraded import (failure_to_msg, held_goal, plan_to_msg, REPLAN_CLOCK, REPLAN_TIME_LIMIT,
-                       Replanner, request_from_msg, SPARE_POLICIES, SPARE_POLICY)
+from .degraded import (DegradedError, failure_to_msg, held_goal, plan_to_msg, REPLAN_CLOCK,
+                       REPLAN_TIME_LIMIT, Replanner, request_from_msg, SPARE_POLICIES,
+                       SPARE_POLICY)
 
 
 class PlannerNode(Node):
@@ -192,7 +193,10 @@ def plan_waypoints(scenario, seed: int, time_limit: float, held: bool = False) -
     roadmap = Roadmap(planner, scenario.field, 'crawl', config=RoadmapConfig(
         time_limit=time_limit))
     start = start_state(planner, scenario)
-    goal = held_goal(planner, scenario, start) if held else goal_state(planner, scenario)
+    try:
+        goal = held_goal(planner, scenario, start) if held else goal_state(planner, scenario)
+    except DegradedError as err:       # no held goal keeps the agents' sides
+        raise RuntimeError(f'Swarm-CPRM found no plan for {scenario.name}: {err}') from err
     result = roadmap.plan(start, goal, np.random.default_rng(seed))
     if not result.solved:
         raise RuntimeError(f'Swarm-CPRM found no plan for {scenario.name}: {result.reason}')

@@ -369,6 +369,17 @@ def test_a_goal_whose_agent_would_stand_in_an_obstacle_takes_another_twist(oct8)
     assert np.linalg.norm(goal.agents[4] - first.agents[4]) > 0.02
 
 
+def test_a_held_goal_that_the_sides_do_not_admit_is_a_plan_not_found(oct8, monkeypatch):
+    import swarm_planner.planner_node as planner_node
+
+    def no_goal(*_):
+        raise DegradedError("no admissible goal keeps the agents' sides [1, 1] (phi 60)")
+
+    monkeypatch.setattr(planner_node, 'held_goal', no_goal)
+    with pytest.raises(RuntimeError, match=f'no plan for {oct8.name}: no admissible goal'):
+        planner_node.plan_waypoints(oct8, seed=0, time_limit=1.0, held=True)
+
+
 def tilted_request(scenario, requester, degrees):
     """A request whose belief holds the load tilted by ``degrees`` (agents under it at L)."""
     planner = make_planner(scenario)
