@@ -280,8 +280,7 @@ class StallWatch:
     with its spare, and the set's stall request is then spent. fig4, kill 2@40, W = 60: the
     retirement from mid-way was planned in 4 of 10 seeds, and the load reached the goal in
     6 of 10 (docs/RESULTS.md, faults, "Session 19"); with the retiree one whose six admit a
-    goal (:func:`swarm_planner.degraded.goal_keeping_retiree`) in 7 of the 9 seeds run to
-    the end ("Session 20").
+    goal (:func:`swarm_planner.degraded.goal_keeping_retiree`) in 7 of 10 ("Session 20").
 
     Parameters
     ----------
