@@ -210,8 +210,12 @@ class SimNode(Node):
                     missing.append(f'{p.topic_name} ({p.get_subscription_count()}/{want})')
         missing += [f'{s.topic_name} publisher' for s in self.cmd_subs
                     if s.get_publisher_count() < 1]
-        if self.truth_agents_pub.get_subscription_count() < self.extra:
-            missing.append(f'{topics.TRUTH_AGENTS} recorder')
+        # Both truth topics: the recorder may match one before the other, and what the sim
+        # publishes before a match is lost (TRUTH_QOS is volatile; a fig4 bag lacked its
+        # step-0 load pose, session 20).
+        missing += [f'{pub.topic_name} recorder'
+                    for pub in (self.truth_agents_pub, self.truth_load_pub)
+                    if pub.get_subscription_count() < self.extra]
         for i in range(self.n):
             have = self.count_subscribers(topics.estimate_topic(i))
             if have < self.n - 1 + self.extra:
