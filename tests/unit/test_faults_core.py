@@ -606,7 +606,7 @@ def test_the_settled_starts_are_levelled_also_along_the_phi_bound():
 def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
     # fig4, seed 0, kill 2@40, spare_turns 60: the seven beliefs at step 100 (recorded:
     # tests/data/fig4_spare_requests.json). Without the slackest spare, 6, the six stand with
-    # two pairs of neighbours on the same side of their rods, and no goal keeps those sides
+    # neighbours on the same side of their rods (+ - - + - -), and no goal keeps those sides
     # (the search that the planner ran for it could not succeed); without a carrier the load
     # sinks onto rod 6, and the six left admit a goal on their sides.
     fig4 = scenarios.load('fig4')
@@ -614,6 +614,7 @@ def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
     dead = tuple(recorded['dead'])
     live = tuple(live_agents(fig4.n_agents, dead))
     assert dead == (2,) and len(recorded['requests']) == 7
+    chosen_by = {}
     for request in recorded['requests']:
         c = Configuration.from_vector(request['configuration'])
         _, _, start = reduce(fig4, dead, c.agents, fit_pose(fig4.platform, c))
@@ -623,7 +624,8 @@ def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
         planner, _ = replan_planner(fig4, reduced, state)
         with pytest.raises(DegradedError, match="no admissible goal keeps the agents' sides"):
             held_goal(planner, reduced, state)
-        chosen = goal_keeping_retiree(fig4, dead, c.agents, start, live, proposed)
+        chosen = chosen_by[request['requester']] = goal_keeping_retiree(
+            fig4, dead, c.agents, start, live, proposed)
         assert chosen != proposed and start.carrying[live.index(chosen)]
         reduced, _, state = reduce(fig4, sorted({2, chosen}), c.agents, start.pose())
         planner, _ = replan_planner(fig4, reduced, state)
@@ -633,9 +635,11 @@ def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
     # The planner retires it: the attempt's record says so (a budget of 1 ns of CPU: the
     # search stops before its first arc).
     replanner = Replanner(fig4, seed=0, time_limit=1e-9, clock='cpu')
-    c = Configuration.from_vector(recorded['requests'][0]['configuration'])
-    replanner.request(ReplanRequest(recorded['requests'][0]['requester'], dead, c, True))
+    first = recorded['requests'][0]
+    c = Configuration.from_vector(first['configuration'])
+    replanner.request(ReplanRequest(first['requester'], dead, c, True))
     record, kept, _ = replanner.attempt(replanner.next_request())
+    chosen = chosen_by[first['requester']]
     assert record['retired'] == [chosen] and chosen not in kept and 6 in kept
 
 
