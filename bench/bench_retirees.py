@@ -22,20 +22,16 @@ from __future__ import annotations
 
 from collections import Counter
 import argparse
-import itertools
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from swarm_msgs_py.geometry import rotation_matrix
-from swarm_msgs_py.types import Configuration, LoadPose
-from swarm_planner.cspace import MoveError
-from swarm_planner.degraded import (choose_spares, DegradedError, fit_pose, GOAL_TWISTS,
-                                    GOAL_YAWS, goal_keeping_retiree, live_agents, reduce,
+from swarm_msgs_py.types import Configuration
+from swarm_planner.degraded import (choose_spares, DegradedError, fit_pose, goal_candidates,
+                                    goal_keeping_retiree, held_sides, live_agents, reduce,
                                     Replanner, ReplanRequest, replan_planner)
-from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim import scenarios
 from swarm_sim.inprocess import run_inprocess
@@ -83,22 +79,10 @@ def goals(scenario, dead: list[int], c: Configuration, start, j: int) -> dict[st
     except DegradedError as err:
         return {'retired': j, 'settles': False, 'why': str(err)}
     planner, _ = replan_planner(scenario, reduced, state)
-    side = sides(state)
-    side = np.where(side == 0, 1, side)
-    p, R = scenario.goal_pose.position, scenario.goal_pose.rotation
-    tally: Counter[str] = Counter()
-    for yaw, twist in itertools.product(GOAL_YAWS, GOAL_TWISTS):
-        pose = LoadPose(p, rotation_matrix(yaw, 0.0, 0.0) @ R)
-        for carrying in (np.flatnonzero(state.carrying), None):
-            try:
-                goal = planner.space.initial_state(pose, twist * side, carrying=carrying)
-            except MoveError:
-                tally['no pose'] += 1
-                continue
-            tally[planner.violation(goal) or 'admissible'] += 1
+    tally = Counter(why or 'admissible' for _, why in goal_candidates(planner, reduced, state))
     tilt = float(np.degrees(np.arccos(np.clip(state.rotation[2, 2], -1.0, 1.0))))
-    return {'retired': j, 'settles': True, 'tilt_deg': tilt, 'sides': side.tolist(),
-            'goals': dict(tally)}
+    return {'retired': j, 'settles': True, 'tilt_deg': tilt,
+            'sides': held_sides(state).tolist(), 'goals': dict(tally)}
 
 
 def main() -> None:
@@ -139,7 +123,8 @@ def main() -> None:
         _, _, start = reduce(scenario, dead, c.agents, fit_pose(scenario.platform, c))
         (proposed,), _ = choose_spares(start, live, 'retire', stalled=True)
         row = {'requester': request.requester, 'proposed': proposed,
-               'chosen': goal_keeping_retiree(scenario, dead, c.agents, start, live, proposed),
+               'chosen': goal_keeping_retiree(scenario, dead, c.agents, start, live,
+                                              proposed)[0],
                'carrying': [j for j, k in zip(live, start.carrying) if k],
                'retirements': [goals(scenario, dead, c, start, j) for j in live]}
         rows.append(row)

@@ -45,7 +45,7 @@ from dataclasses import dataclass, replace
 import itertools
 import threading
 import time
-from typing import Iterable, Sequence
+from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -243,15 +243,40 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
         returned before: no arc reaches it, and fig4's retirements from mid-way searched for
         it to the end of their budgets; docs/RESULTS.md, faults, "Session 20".)
     """
-    side = sides(start).astype(float)
-    side = np.where(side == 0, 1.0, side)
+    refused: Counter[str] = Counter()
+    for goal, why in goal_candidates(planner, scenario, start):
+        if not why:
+            return goal
+        refused[why] += 1
+    side = held_sides(start)
+    tally = ', '.join(f'{why} {n}' for why, n in refused.most_common())
+    raise DegradedError(f'no admissible goal keeps the agents\' sides {side.tolist()} '
+                        f'({tally})')
+
+
+def held_sides(state: CState) -> NDArray[np.int_]:
+    """Return each agent's side of its node's rod in ``state``, +1 or -1 (0, on it, is +1)."""
+    side = sides(state)
+    return np.where(side == 0, 1, side)
+
+
+def goal_candidates(planner: LocalPlanner, scenario: Scenario, start: CState
+                    ) -> Iterator[tuple[CState | None, str]]:
+    """Yield :func:`held_goal`'s candidate goals in its order, each with why it is refused.
+
+    Every yaw of :data:`GOAL_YAWS` with every twist of :data:`GOAL_TWISTS`, each with the
+    start's carriers, then the weight's choice (a reserve: its fixed carriers alone); the
+    agents on their sides of ``start`` (:func:`held_sides`). Each item is ``(goal, why)``:
+    ``why`` the goal's first violation, ``''`` where it is admissible, or ``(None, 'no
+    pose')`` where the inverse kinematics has none.
+    """
+    side = held_sides(start).astype(float)
     space = planner.space
     p, R = scenario.goal_pose.position, scenario.goal_pose.rotation
     if planner.reserve.size:
         choices, extension = (planner.fixed_carriers(),), RESERVE_EXTENSION
     else:
         choices, extension = (np.flatnonzero(start.carrying), None), REST_FREE_EXTENSION
-    refused: Counter[str] = Counter()
     for yaw, twist in itertools.product(GOAL_YAWS, GOAL_TWISTS):
         pose = LoadPose(p, rotation_matrix(yaw, 0.0, 0.0) @ R)
         for carrying in choices:
@@ -259,15 +284,9 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
                 goal = space.initial_state(pose, twist * side, carrying=carrying,
                                            free_extension=extension)
             except MoveError:
-                refused['no pose'] += 1
+                yield None, 'no pose'
                 continue
-            why = planner.violation(goal)
-            if not why:
-                return goal
-            refused[why] += 1
-    tally = ', '.join(f'{why} {n}' for why, n in refused.most_common())
-    raise DegradedError(f'no admissible goal keeps the agents\' sides {side.astype(int).tolist()} '
-                        f'({tally})')
+            yield goal, planner.violation(goal)
 
 
 #: What the re-plans' budget counts (:class:`Replanner`'s ``clock``): the local planner's
@@ -379,8 +398,9 @@ def choose_spares(start: CState, live: Sequence[int], mode: str, stalled: bool =
 
 
 def goal_keeping_retiree(scenario: Scenario, dead: Sequence[int], agents: ArrayLike,
-                         start: CState, live: Sequence[int], proposed: int) -> int:
-    """Return the agent that a re-plan retiring one agent retires: ``proposed`` if it can.
+                         start: CState, live: Sequence[int], proposed: int
+                         ) -> tuple[int, Scenario, CState]:
+    """Return the agent that a re-plan retiring one agent retires, ``proposed`` if it can.
 
     ``start`` is the settled start of the swarm ``live`` (the agents not ``dead``; ``agents``
     all N positions), ``proposed`` the spare that :func:`choose_spares` chose. Without it
@@ -393,6 +413,17 @@ def goal_keeping_retiree(scenario: Scenario, dead: Sequence[int], agents: ArrayL
     other spares are tried by their slack, then the carriers, the least tilted settled
     start first (whose release disturbs the load least); the first whose six admit a goal
     retires. None does: ``proposed`` (its search then fails at once, saying why).
+
+    Returns
+    -------
+    retiree : int
+    reduced, state : Scenario, CState
+        The swarm without it, as :func:`reduce` returns them.
+
+    Raises
+    ------
+    DegradedError
+        None admits a goal and the load cannot settle without ``proposed``.
     """
     def without(j: int) -> tuple[Scenario, CState] | None:
         try:
@@ -403,22 +434,24 @@ def goal_keeping_retiree(scenario: Scenario, dead: Sequence[int], agents: ArrayL
 
     def admits_goal(reduced: Scenario, state: CState) -> bool:
         planner, _ = replan_planner(scenario, reduced, state)
-        try:
-            held_goal(planner, reduced, state)
-        except DegradedError:
-            return False
-        return True
+        return any(not why for _, why in goal_candidates(planner, reduced, state))
 
     first = without(proposed)
     if first is not None and admits_goal(*first):
-        return proposed
+        return (proposed, *first)
     free = [j for j in spares(start, live) if j != proposed]
     lengths = dict(zip(live, start.rod_lengths))
     settled = [(j, without(j)) for j in sorted(free, key=lambda j: (-lengths[j], j))]
     carriers = [(j, without(j)) for j in live if j not in free and j != proposed]
     settled += sorted(((j, w) for j, w in carriers if w is not None),
                       key=lambda jw: (_degrees_tilt(jw[1][1]), jw[0]))
-    return next((j for j, w in settled if w is not None and admits_goal(*w)), proposed)
+    chosen = next(((j, w) for j, w in settled if w is not None and admits_goal(*w)), None)
+    if chosen is not None:
+        return (chosen[0], *chosen[1])
+    if first is None:
+        raise DegradedError(f'the load cannot settle without agent {proposed}, and no other '
+                            f'agent\'s six admit a goal')
+    return (proposed, *first)
 
 
 def retired_agents(live_now: Iterable[int], planned: Iterable[int]) -> tuple[int, ...]:
@@ -495,8 +528,7 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
     reserve (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`) every way-point's
     carriers are the others and the reserve's rod hangs :data:`RESERVE_SAMPLED` of dL beyond L.
     """
-    side = sides(start)
-    sampler = SamplerConfig(sides=tuple(int(k) for k in np.where(side == 0, 1, side)))
+    sampler = SamplerConfig(sides=tuple(int(k) for k in held_sides(start)))
     if planner.reserve.size:
         sampler = replace(sampler, free_extension=RESERVE_SAMPLED,
                           carrying=planner.fixed_carriers())
@@ -775,15 +807,19 @@ class Replanner:
             if request.stalled and not retired:
                 record['mode'] = 'keep'   # no spare left: from where it stands, as it is
             if len(retired) == 1 and not reserve:
-                retired = (goal_keeping_retiree(self.scenario, request.dead, c.agents,
-                                                start, live, retired[0]),)
-            if retired:
+                # The proposed spare or another agent; without a carrier the load sinks
+                # onto a spare's rod.
+                j, reduced, start = goal_keeping_retiree(self.scenario, request.dead,
+                                                         c.agents, start, live, retired[0])
+                retired = (j,)
+            elif retired:
                 # The spares' rods are free: without them the six carriers hold the load in
-                # the same pose (the settle re-solves it); without a carrier it sinks onto
-                # a spare's rod (goal_keeping_retiree).
+                # the same pose (the settle re-solves it).
+                reduced, _, start = reduce(self.scenario, sorted({*request.dead, *retired}),
+                                           c.agents, start.pose())
+            if retired:
                 out = tuple(sorted(set(request.dead) | set(retired)))
                 live = tuple(live_agents(self.scenario.n_agents, out))
-                reduced, _, start = reduce(self.scenario, out, c.agents, start.pose())
                 record['retired'] = list(retired)
             planner, margins = replan_planner(self.scenario, reduced, start)
             if reserve:

@@ -624,10 +624,12 @@ def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
         planner, _ = replan_planner(fig4, reduced, state)
         with pytest.raises(DegradedError, match="no admissible goal keeps the agents' sides"):
             held_goal(planner, reduced, state)
-        chosen = chosen_by[request['requester']] = goal_keeping_retiree(
-            fig4, dead, c.agents, start, live, proposed)
+        chosen, reduced, state = goal_keeping_retiree(fig4, dead, c.agents, start, live, proposed)
+        chosen_by[request['requester']] = chosen
         assert chosen != proposed and start.carrying[live.index(chosen)]
-        reduced, _, state = reduce(fig4, sorted({2, chosen}), c.agents, start.pose())
+        assert reduced.n_agents == 6
+        np.testing.assert_allclose(
+            state.agents, reduce(fig4, sorted({2, chosen}), c.agents, start.pose())[2].agents)
         planner, _ = replan_planner(fig4, reduced, state)
         goal = held_goal(planner, reduced, state)
         assert planner.violation(goal) == ''
@@ -649,7 +651,7 @@ def test_a_spare_whose_six_admit_a_goal_is_the_one_retired(oct8):
     live = tuple(live_agents(oct8.n_agents, [2]))
     (proposed,), _ = choose_spares(settled, live, 'retire', stalled=True)
     assert not settled.carrying[live.index(proposed)]
-    assert goal_keeping_retiree(oct8, (2,), start.agents, settled, live, proposed) == proposed
+    assert goal_keeping_retiree(oct8, (2,), start.agents, settled, live, proposed)[0] == proposed
 
 
 def test_the_replan_keeps_the_widest_margins_its_start_allows(oct8):
