@@ -58,7 +58,8 @@ from swarm_msgs_py.types import (CARRYING_AGENTS, Configuration, ContractError, 
 from .cprm import (CLOCKS, make_planner, PlanResult, REST_FREE_EXTENSION,
                    Roadmap, RoadmapConfig, SamplerConfig)
 from .cspace import CState, MoveError
-from .local_planner import Arc, LocalPlanner, RECOVERABLE, RESERVE_EXTENSION, sides
+from .local_planner import (Arc, LocalPlanner, RECOVERABLE, RESERVE_EXTENSION, sides,
+                            twists)
 
 #: Height [m] of a dead robot's body, an obstacle from then on: the collision model's agent
 #: height (:meth:`swarm_planner.collision.CollisionWorld.from_scenario`'s default).
@@ -202,7 +203,8 @@ def reduce(scenario: Scenario, dead: Iterable[int], agents: ArrayLike, pose: Loa
     return replace(reduced, start_pose=state.pose()), planner, state
 
 
-def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CState:
+def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState,
+              side: ArrayLike | None = None) -> CState:
     """Return c_f for a swarm that starts at ``start``: its carriers, its agents' sides.
 
     The goal pose with the agents by the inverse kinematics at L (as
@@ -234,21 +236,25 @@ def held_goal(planner: LocalPlanner, scenario: Scenario, start: CState) -> CStat
     the others, always, and its rod rests at
     :data:`~swarm_planner.local_planner.RESERVE_EXTENSION` of dL.
 
+    ``side``, if given, are the sides instead of the start's (+1 or -1 per agent: those
+    that a side turn takes them to, :func:`turn_sides`).
+
     Raises
     ------
     DegradedError
         No choice is admissible: the agents' sides admit no goal, and a search from
-        ``start`` cannot succeed (its way-points keep the sides, :func:`replan_roadmap`).
+        ``start`` cannot succeed (its way-points keep the sides, :func:`replan_roadmap`); a
+        re-plan then turns some agents' sides first (:func:`turn_sides`).
         (:func:`swarm_planner.cprm.goal_state`'s goal, its sides alternating by index, was
         returned before: no arc reaches it, and fig4's retirements from mid-way searched for
         it to the end of their budgets; docs/RESULTS.md, faults, "Session 20".)
     """
     refused: Counter[str] = Counter()
-    for goal, why in goal_candidates(planner, scenario, start):
+    side = held_sides(start) if side is None else np.asarray(side, dtype=int)
+    for goal, why in goal_candidates(planner, scenario, start, side):
         if not why:
             return goal
         refused[why] += 1
-    side = held_sides(start)
     tally = ', '.join(f'{why} {n}' for why, n in refused.most_common())
     raise DegradedError(f'no admissible goal keeps the agents\' sides {side.tolist()} '
                         f'({tally})')
@@ -260,17 +266,17 @@ def held_sides(state: CState) -> NDArray[np.int_]:
     return np.where(side == 0, 1, side)
 
 
-def goal_candidates(planner: LocalPlanner, scenario: Scenario, start: CState
-                    ) -> Iterator[tuple[CState | None, str]]:
+def goal_candidates(planner: LocalPlanner, scenario: Scenario, start: CState,
+                    side: ArrayLike | None = None) -> Iterator[tuple[CState | None, str]]:
     """Yield :func:`held_goal`'s candidate goals in its order, each with why it is refused.
 
     Every yaw of :data:`GOAL_YAWS` with every twist of :data:`GOAL_TWISTS`, each with the
     start's carriers, then the weight's choice (a reserve: its fixed carriers alone); the
-    agents on their sides of ``start`` (:func:`held_sides`). Each item is ``(goal, why)``:
-    ``why`` the goal's first violation, ``''`` where it is admissible, or ``(None, 'no
-    pose')`` where the inverse kinematics has none.
+    agents on their sides of ``start`` (:func:`held_sides`), or on ``side``. Each item is
+    ``(goal, why)``: ``why`` the goal's first violation, ``''`` where it is admissible, or
+    ``(None, 'no pose')`` where the inverse kinematics has none.
     """
-    side = held_sides(start).astype(float)
+    side = (held_sides(start) if side is None else np.asarray(side)).astype(float)
     space = planner.space
     p, R = scenario.goal_pose.position, scenario.goal_pose.rotation
     if planner.reserve.size:
@@ -287,6 +293,80 @@ def goal_candidates(planner: LocalPlanner, scenario: Scenario, start: CState
                 yield None, 'no pose'
                 continue
             yield goal, planner.violation(goal)
+
+
+#: The twists [rad] that an agent turned to the other side of its rod takes, tried in turn
+#: (:func:`turn_sides`): the plan's 30 deg, then nearer and farther from straight outward.
+TURN_TWISTS = tuple(float(np.deg2rad(d)) for d in (30.0, 20.0, 40.0))
+#: The most agents that one side turn takes across their rods (:func:`turn_sides`).
+MAX_TURNED = 3
+#: The local planner's time-steps that the side turns of one re-plan may spend, all their
+#: arcs together (:func:`turn_sides`; each arc at most the rest of it).
+TURN_BUDGET = 2000
+
+
+def turn_sides(planner: LocalPlanner, scenario: Scenario, start: CState,
+               rng: np.random.Generator) -> Arc:
+    """Return a leg on which agents swing across their rods, to sides that admit a goal.
+
+    A re-plan keeps the agents' sides (:func:`held_goal`, :func:`replan_roadmap`), and the
+    sides a reduced swarm stands on may admit no goal: in fig4 after a death the agents drift
+    across their rods' outward lines while they carry (the truth of a no-fault run: 162
+    crossings in 697 steps), and 60 turns into the death's plan seed 8's six stand all on one
+    side (docs/RESULTS.md, faults, "Session 21"). The arcs keep the sides only where a target
+    asks for them; one that asks an agent to cross does (fig4 seed 0 without agents 2 and 6,
+    levelled: agent 3 or 5 swings across in 38-52 configurations). So the sides with the
+    fewest agents turned (one, then two, up to :data:`MAX_TURNED`, by index) that admit a goal
+    (:func:`goal_candidates`) are tried: the target is ``start``'s load pose, every other
+    agent where it stands, each turned one on the other side of its rod at the rod's length
+    it has, at a twist of :data:`TURN_TWISTS`; the local planner's arc from ``start``
+    (Algorithm 1, every configuration checked) to the first admissible target that it reaches
+    with those sides is the leg. The arcs together spend at most :data:`TURN_BUDGET`
+    time-steps.
+
+    Raises
+    ------
+    DegradedError
+        No turn of up to :data:`MAX_TURNED` agents reaches sides that admit a goal (the
+        message tallies why).
+    """
+    side, twist = held_sides(start), twists(start)
+    carrying = np.flatnonzero(start.carrying)
+    space, left = planner.space, TURN_BUDGET
+    refused: Counter[str] = Counter()
+    for count in range(1, MAX_TURNED + 1):
+        for turned in map(list, itertools.combinations(range(start.n_agents), count)):
+            new = side.copy()
+            new[turned] *= -1
+            if not any(not why for _, why in goal_candidates(planner, scenario, start, new)):
+                refused['no goal'] += 1
+                continue
+            for angle in TURN_TWISTS:
+                aim = twist.copy()
+                aim[turned] = new[turned] * angle
+                try:
+                    target = space.state(space.agents_for_pose(start.pose(), aim,
+                                                               start.rod_lengths),
+                                         start.pose(), carrying)
+                except MoveError:
+                    refused['no pose'] += 1
+                    continue
+                why = planner.violation(target)
+                if why:
+                    refused[f'target {why}'] += 1
+                    continue
+                if left <= 0:
+                    refused['budget'] += 1
+                    continue
+                arc = planner.arc(start, target, rng, max_rounds=left, congruent=False)
+                left -= arc.rounds
+                if arc.success and np.array_equal(held_sides(arc.states[-1]), new):
+                    return arc
+                refused[f'arc {arc.reason or "sides"}'] += 1
+    tally = ', '.join(f'{why} {n}' for why, n in refused.most_common())
+    raise DegradedError(f'no admissible goal keeps the agents\' sides {side.tolist()}, and no '
+                        f'turn of up to {MAX_TURNED} agents reaches sides that admit one '
+                        f'({tally})')
 
 
 #: What the re-plans' budget counts (:class:`Replanner`'s ``clock``): the local planner's
@@ -404,15 +484,16 @@ def goal_keeping_retiree(scenario: Scenario, dead: Sequence[int], agents: ArrayL
 
     ``start`` is the settled start of the swarm ``live`` (the agents not ``dead``; ``agents``
     all N positions), ``proposed`` the spare that :func:`choose_spares` chose. Without it
-    the six left must admit a goal that keeps their sides (:func:`held_goal`), or no search
-    from there can succeed: fig4, kill 2@40, seed 0, 60 turns into the death's plan, the six
-    without the slackest spare stand with neighbours on the same side of their rods (sides
-    + - - + - -), and every goal pose has Phi beyond Phi_0 or collides, while without any of four
-    carriers (the load sinking onto that spare's rod) half of them are admissible
-    (docs/RESULTS.md, faults, "Session 20"). So where ``proposed``'s six admit none, the
+    the six left must admit a goal that keeps their sides (:func:`held_goal`), or the search
+    must first turn some agents across their rods (:func:`turn_sides`), a detour that a
+    retiree whose six admit a goal saves: fig4, kill 2@40, seed 0, 60 turns into the death's
+    plan, the six without the slackest spare stand with neighbours on the same side of their
+    rods (sides + - - + - -), and every goal pose has Phi beyond Phi_0 or collides, while
+    without any of four carriers (the load sinking onto that spare's rod) half of them are
+    admissible (docs/RESULTS.md, faults, "Session 20"). So where ``proposed``'s six admit none, the
     other spares are tried by their slack, then the carriers, the least tilted settled
     start first (whose release disturbs the load least); the first whose six admit a goal
-    retires. None does: ``proposed`` (its search then fails at once, saying why).
+    retires. None does: ``proposed`` (its search turns sides first, or fails saying why).
 
     Returns
     -------
@@ -538,7 +619,7 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
 
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
                    rng: np.random.Generator, time_limit: float, clock: str = REPLAN_CLOCK
-                   ) -> tuple[Arc | None, PlanResult, Roadmap | None]:
+                   ) -> tuple[dict[str, Arc], PlanResult, Roadmap | None]:
     """Run Swarm-CPRM from ``start``, levelled first if it lies beyond a bound.
 
     After a carrier's death the load sinks onto a free rod and tilts (fig4, kill 2@40: six
@@ -546,31 +627,46 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     set is refused by the road map. Such a start (beyond the tilt, the floor or the Phi
     bound, :data:`~swarm_planner.local_planner.RECOVERABLE`) is first levelled by the local
     planner (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt
-    that never makes a violated bound worse, every configuration checked), and the road map
-    plans from where that ends; the checks and the bounds are the road map's own. Its
-    way-points keep every agent's side where the levelling left it (:func:`replan_roadmap`).
+    that never makes a violated bound worse, every configuration checked). Where the sides
+    the agents then stand on admit no goal (:func:`held_goal`), a side turn follows
+    (:func:`turn_sides`). The road map plans from where the legs end; the checks and the
+    bounds are the road map's own, and its way-points keep every agent's side where the legs
+    left it (:func:`replan_roadmap`).
 
     Returns
     -------
-    leg : Arc or None
-        The levelling leg (None: the start was admissible).
+    legs : dict of str to Arc
+        In their order, ``'levelled'``: the levelling leg, and ``'turned'``: the side turn,
+        each only where it was needed (a failed levelling leg, where it failed).
     result : PlanResult
-        The road map's, from the end of ``leg`` (or ``start``) to the held goal
-        (:func:`held_goal`); unsolved with the leg's reason if the leg failed.
+        The road map's, from the end of the legs (or ``start``) to the held goal; unsolved
+        with the leg's reason if a leg failed.
     roadmap : Roadmap or None
         The road map searched (:meth:`~swarm_planner.cprm.Roadmap.resume` goes on with it),
-        None if the leg failed.
+        None if a leg failed.
+
+    Raises
+    ------
+    DegradedError
+        No goal keeps the agents' sides, and no side turn reaches sides that admit one.
     """
-    leg = None
+    legs: dict[str, Arc] = {}
+    first = start
     if planner.violation(start) in RECOVERABLE:
-        leg = planner.level(start, rng)
+        leg = legs['levelled'] = planner.level(start, rng)
         if not leg.success:
             why = (planner.violation(start, bounds=planner.relaxed_bounds(start))
                    or leg.reason)
-            return leg, PlanResult(False, f'the start could not be levelled ({why})'), None
-    first = start if leg is None else leg.states[-1]
+            return legs, PlanResult(False, f'the start could not be levelled ({why})'), None
+        first = leg.states[-1]
+    try:
+        goal = held_goal(planner, reduced, first)
+    except DegradedError:
+        legs['turned'] = turn_sides(planner, reduced, first, rng)
+        first = legs['turned'].states[-1]
+        goal = held_goal(planner, reduced, first)
     roadmap = replan_roadmap(planner, reduced, first, time_limit, clock)
-    return leg, roadmap.plan(first, held_goal(planner, reduced, first), rng), roadmap
+    return legs, roadmap.plan(first, goal, rng), roadmap
 
 
 @dataclass
@@ -585,8 +681,8 @@ class Search:
         The search's margins (:func:`replan_planner`).
     start : CState
         Where the agents stand: the plan's first way-point.
-    leg : Arc or None
-        The levelling leg (:func:`level_and_plan`), None if the start was admissible.
+    legs : dict of str to Arc
+        The levelling leg and the side turn, where they were needed (:func:`level_and_plan`).
     roadmap : Roadmap or None
         The road map searched (None: the search failed before it, levelling).
     rng : numpy.random.Generator
@@ -600,7 +696,7 @@ class Search:
     requester: int
     margins: dict
     start: CState
-    leg: Arc | None
+    legs: dict[str, Arc]
     roadmap: Roadmap | None
     rng: np.random.Generator
     result: PlanResult
@@ -614,23 +710,28 @@ class Search:
                 and self.result.reason.startswith('time limit'))
 
     def waypoints(self, name: str, info: dict | None = None) -> Waypoints:
-        """Return the plan: ``start``, then the road map's way-points (from the leg's end).
+        """Return the plan: ``start``, the legs' ends, then the road map's way-points.
 
-        ``info``, if given, gets ``levelled``: the leg's tilt before and after [deg] and its
-        agent steps.
+        The road map's first way-point is the last leg's end. ``info``, if given, gets
+        ``levelled``: the levelling leg's tilt before and after [deg] and its agent steps,
+        and ``turned``: the side turn's sides before and after and its agent steps.
 
         Raises
         ------
         RuntimeError
             The search found no plan (``name``: the reduced swarm's, for the message).
         """
-        leg = self.leg
-        if info is not None and leg is not None:
-            info['levelled'] = {'from_deg': _degrees_tilt(leg.states[0]),
-                                'to_deg': _degrees_tilt(leg.states[-1]), 'moves': leg.moves}
+        level, turn = self.legs.get('levelled'), self.legs.get('turned')
+        if info is not None and level is not None:
+            info['levelled'] = {'from_deg': _degrees_tilt(level.states[0]),
+                                'to_deg': _degrees_tilt(level.states[-1]), 'moves': level.moves}
+        if info is not None and turn is not None:
+            info['turned'] = {'from': held_sides(turn.states[0]).tolist(),
+                              'to': held_sides(turn.states[-1]).tolist(), 'moves': turn.moves}
         if not self.result.solved:
             raise RuntimeError(f'Swarm-CPRM found no plan for {name}: {self.result.reason}')
-        states = ([] if leg is None else [self.start]) + list(self.result.waypoints)
+        ends = [leg.states[-1] for leg in self.legs.values()]
+        states = ([self.start] + ends[:-1] if ends else []) + list(self.result.waypoints)
         return Waypoints(tuple(s.configuration() for s in states))
 
 
@@ -871,9 +972,9 @@ class Replanner:
             search = last
         else:
             rng = np.random.default_rng(seed)
-            leg, result, roadmap = level_and_plan(planner, reduced, start, rng,
-                                                  self.time_limit, self.clock)
-            search = Search(record['requester'], record.get('margins', {}), start, leg,
+            legs, result, roadmap = level_and_plan(planner, reduced, start, rng,
+                                                   self.time_limit, self.clock)
+            search = Search(record['requester'], record.get('margins', {}), start, legs,
                             roadmap, rng, result)
         record['vertices'] = search.result.vertices
         record['time_steps'] = 0 if search.roadmap is None else search.roadmap.rounds

@@ -321,6 +321,18 @@ def sides(state: CState) -> NDArray[np.int8]:
     return np.sign(np.where(np.abs(cross) < 1e-12, 0.0, cross)).astype(np.int8)
 
 
+def twists(state: CState) -> FloatArray:
+    """Return each agent's twist [rad], shape (N,): from its node's outward direction.
+
+    In (-pi, pi], the azimuth of :meth:`~swarm_planner.cspace.CSpace.agents_for_pose`'s
+    ``twist``; its sign is :func:`sides`'s.
+    """
+    out = state.nodes[:, :2] - state.position[:2]
+    off = state.agents - state.nodes[:, :2]
+    cross = out[:, 0] * off[:, 1] - out[:, 1] * off[:, 0]
+    return np.arctan2(cross, np.einsum('ij,ij->i', out, off))
+
+
 def congruent_shifts(start: CState, target: CState) -> NDArray[np.int64]:
     """Return the shifts k whose congruent copy of ``target`` keeps every agent's side."""
     a, b = sides(start), sides(target)

@@ -16,6 +16,7 @@ from swarm_agent.faults import aged, Dropper, GATE_CHI2, MahalanobisGate, Takeov
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import (AgentEstimate, Box, Configuration, ContractError, Cylinder,
                                  LoadPose, STEP_PERIOD_NS, Waypoints)
+from swarm_planner import degraded
 from swarm_planner.cprm import (goal_state, make_planner, PlanResult, REST_FREE_EXTENSION,
                                 Roadmap, RoadmapConfig, SamplerConfig, start_state,
                                 verify_path)
@@ -25,7 +26,7 @@ from swarm_planner.degraded import (choose_spares, DEAD_BODY_HEIGHT, DegradedErr
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
                                     RESERVE_SAMPLED, RESUMES,
-                                    retired_agents, spares, without_agents)
+                                    retired_agents, spares, turn_sides, without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim import scenarios
@@ -475,8 +476,10 @@ def test_a_start_beyond_the_tilt_bound_is_levelled_then_planned(oct8, agent):
     refused = roadmap.plan(settled, held_goal(small, reduced, settled),
                            np.random.default_rng(0))
     assert not refused.solved and 'not admissible (tilt)' in refused.reason
-    leg, result, searched = level_and_plan(small, reduced, settled, np.random.default_rng(1),
-                                           30.0, 'cpu')
+    legs, result, searched = level_and_plan(small, reduced, settled, np.random.default_rng(1),
+                                            30.0, 'cpu')
+    assert list(legs) == ['levelled']     # its sides admit a goal: no side turn
+    leg = legs['levelled']
     check_levelling(small, leg)
     assert result.solved and result.path[0] is leg.states[-1]
     # The road map returned is the one searched, from the leg's end (a resume goes on with it).
@@ -643,6 +646,53 @@ def test_a_retirement_whose_six_admit_no_goal_retires_a_carrier_instead():
     record, kept, _ = replanner.attempt(replanner.next_request())
     chosen = chosen_by[first['requester']]
     assert record['retired'] == [chosen] and chosen not in kept and 6 in kept
+
+
+def fig4_without_spare_6():
+    """fig4, seed 0, kill 2@40: the first recorded belief at step 100, settled without 6."""
+    fig4 = scenarios.load('fig4')
+    recorded = json.loads((DATA / 'fig4_spare_requests.json').read_text())
+    c = Configuration.from_vector(recorded['requests'][0]['configuration'])
+    _, _, start = reduce(fig4, (2,), c.agents, fit_pose(fig4.platform, c))
+    reduced, _, state = reduce(fig4, (2, 6), c.agents, start.pose())
+    planner, _ = replan_planner(fig4, reduced, state)
+    return reduced, planner, state
+
+
+def test_sides_that_admit_no_goal_are_turned_by_a_checked_leg_then_planned():
+    # Without agents 2 and 6 the six stand on sides + - - + - - (no goal keeps them, the
+    # test above): the re-plan levels the start, then one agent swings across its rod to
+    # sides that admit a goal, on a leg of the local planner's steps, every one checked.
+    reduced, planner, state = fig4_without_spare_6()
+    legs, result, roadmap = level_and_plan(planner, reduced, state, np.random.default_rng(0),
+                                           1e-9, 'cpu')
+    assert list(legs) == ['levelled', 'turned']
+    level, turn = legs['levelled'], legs['turned']
+    assert turn.success and turn.states[0] is level.states[-1]
+    before, after = sides(turn.states[0]), sides(turn.states[-1])
+    assert np.count_nonzero(before != after) == 1 and 0 not in after
+    with pytest.raises(DegradedError):
+        held_goal(planner, reduced, turn.states[0])
+    goal = held_goal(planner, reduced, turn.states[-1])
+    np.testing.assert_array_equal(sides(goal), after)
+    for a, b in zip(turn.states[:-1], turn.states[1:]):
+        moved = np.linalg.norm(b.agents - a.agents, axis=1)
+        assert np.count_nonzero(moved > 1e-12) <= 1 and moved.max() <= planner.eps + 1e-12
+        assert planner.violation(b) == ''
+    v = verify_path(planner, turn.states)
+    assert v['carriers_not_six'] == 0 and v['free_rod_violations'] == 0
+    assert v['rod_error_m'] < 1e-6 and v['rigidity_error_m'] < 1e-6
+    # The road map starts where the turn ends and keeps its sides.
+    assert roadmap.vertices[roadmap.query[0]] is turn.states[-1]
+    assert not result.solved and 'time limit' in result.reason
+
+
+def test_sides_that_no_turn_can_fix_are_a_degraded_error(monkeypatch):
+    reduced, planner, state = fig4_without_spare_6()
+    level = planner.level(state, np.random.default_rng(0))
+    monkeypatch.setattr(degraded, 'MAX_TURNED', 0)
+    with pytest.raises(DegradedError, match="and no turn of up to 0 agents"):
+        turn_sides(planner, reduced, level.states[-1], np.random.default_rng(0))
 
 
 def test_a_spare_whose_six_admit_a_goal_is_the_one_retired(oct8):
