@@ -155,8 +155,8 @@ def kill(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replan_s': [d.get('planning_s') for d in r['replan_details']],
                      'replan_attempts': [
                          {k: d.get(k) for k in ('requester', 'status', 'planning_s', 'cpu_s',
-                                                'waypoints', 'levelled', 'retired', 'reserve',
-                                                'error')
+                                                'waypoints', 'levelled', 'turned', 'retired',
+                                                'reserve', 'error')
                           if k in d}
                          for d in r['replan_details']],
                      'final_load_error': r['final_load_error'], 'wall_s': r['wall_s'],
@@ -317,7 +317,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
                                                         'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
-                                                        'retired', 'reserve', 'error',
+                                                        'turned', 'retired', 'reserve', 'error',
                                                         'resumed', 'vertices', 'time_steps')
                                   if k in e} for e in run.events if e['event'] == 'replan'],
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
