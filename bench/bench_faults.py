@@ -59,6 +59,7 @@ from typing import Any
 import matplotlib
 import numpy as np
 
+from swarm_agent.faults import SPARE_TURNS
 from swarm_msgs_py import convert, topics
 from swarm_msgs_py.bag import BagReader
 from swarm_msgs_py.types import STEP_PERIOD_NS
@@ -361,9 +362,10 @@ def main() -> None:
             p.add_argument('--spare-policy', choices=SPARE_POLICIES, default=SPARE_POLICY,
                            help='what a re-plan does with the spare agents (live runs: '
                            'run_scenario --spare-policy, after --extra)')
-            p.add_argument('--spare-turns', type=int, default=None, metavar='TURNS',
+            p.add_argument('--spare-turns', type=int, default=SPARE_TURNS, metavar='TURNS',
                            help='turns a swarm reduced by a fault keeps its spares on its '
-                           'plan before it asks to retire one (default: till it stalls)')
+                           f'plan before it asks to retire one (-1: never, only when it '
+                           f'stalls; default {SPARE_TURNS})')
             p.add_argument('--progress-every', type=int, default=250, metavar='STEPS',
                            help='a progress line on stderr every STEPS time-steps')
             p.add_argument('--replan-time-limit', type=float, default=REPLAN_TIME_LIMIT,
@@ -380,6 +382,10 @@ def main() -> None:
     args = parser.parse_args()
     if getattr(args, 'progress_every', 1) < 1:
         parser.error(f'--progress-every must be >= 1, got {args.progress_every}')
+    if getattr(args, 'spare_turns', None) is not None:
+        if args.spare_turns < -1:
+            parser.error(f'--spare-turns must be >= 0, or -1 for never, got {args.spare_turns}')
+        args.spare_turns = None if args.spare_turns == -1 else args.spare_turns
     global LOCK
     LOCK = args.lock
     args.scenario_path = scenarios.scenario_path(args.scenario).resolve()

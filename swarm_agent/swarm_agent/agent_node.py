@@ -47,10 +47,10 @@ Faults (issue 7)
   :class:`swarm_agent.faults.StallWatch`; the sim holds its clock until the answer); the
   answer under the planner's ``spare_policy`` ``retire_on_stall`` retires a spare, or, with
   none left, is a plan for the same agents, which replaces the one they are on. With
-  ``spare_turns`` >= 0 (-1: never, the default :data:`swarm_agent.faults.SPARE_TURNS`) a
-  swarm reduced by a fault with a spare left asks the same once it has taken that many turns
-  on its plan: the spare is retired (if a plan without it is found) while the swarm still
-  goes well.
+  ``spare_turns`` >= 0 (the default :data:`swarm_agent.faults.SPARE_TURNS`, 60; -1: never)
+  a swarm reduced by a fault with a spare left asks the same once it has taken that many
+  turns on its plan: the spare is retired (if a plan without it is found) while the swarm
+  still goes well.
 - Injected faults: ``silence`` (``STEP+STEPS``: the radio is cut off for those time-steps;
   the agent's estimates stamped then do not go out and the peers' do not come in; with
   ``silent_hold`` (default) the agent holds still while it hears nobody, a fail-safe that

@@ -264,8 +264,12 @@ class Takeover:
 
 
 #: The default of :class:`StallWatch`'s ``spare_turns`` (the agent node's ``spare_turns``,
-#: where -1 stands for None): a reduced swarm keeps its spares till it stalls.
-SPARE_TURNS: int | None = None
+#: where -1 stands for None, never): a swarm reduced by a fault asks to retire a spare 60
+#: turns into its plan. fig4 in-process, seeds 0-9 (docs/RESULTS.md, faults, "Session 21"):
+#: one death (kill 2@40) 8 of 10 with it, against 2 of 10 till it stalls (session 17);
+#: without a fault no swarm is reduced and the ten runs are the same; two deaths 40 steps
+#: apart are the same runs (the second death comes before the 60 turns).
+SPARE_TURNS: int | None = 60
 
 
 class StallWatch:
@@ -280,14 +284,16 @@ class StallWatch:
     with its spare, and the set's stall request is then spent. fig4, kill 2@40, W = 60: the
     retirement from mid-way was planned in 4 of 10 seeds, and the load reached the goal in
     6 of 10 (docs/RESULTS.md, faults, "Session 19"); with the retiree one whose six admit a
-    goal (:func:`swarm_planner.degraded.goal_keeping_retiree`) in 7 of 10 ("Session 20").
+    goal (:func:`swarm_planner.degraded.goal_keeping_retiree`) in 7 of 10 ("Session 20");
+    with the sides turned where none admits a goal (:func:`swarm_planner.degraded.
+    turn_sides`) in 8 of 10, the default since ("Session 21").
 
     Parameters
     ----------
     agent_id : int
     spare_turns : int, optional
-        Turns on a reduced swarm's plan after which it asks to retire a spare (None: it
-        asks only when it stalls).
+        Turns on a reduced swarm's plan after which it asks to retire a spare (default
+        :data:`SPARE_TURNS`; None: never, it asks only when it stalls).
     """
 
     def __init__(self, agent_id: int, spare_turns: int | None = SPARE_TURNS) -> None:

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_agent.core import AgentCore, DEFAULT_ESTIMATOR, STALL_TURNS
-from swarm_agent.faults import StallWatch, Takeover
+from swarm_agent.faults import SPARE_TURNS, StallWatch, Takeover
 from swarm_msgs_py.types import AgentEstimate, PlanarStep, Scenario, STEP_PERIOD_NS, Waypoints
 from swarm_planner.degraded import DegradedError, live_agents, Replanner, retired_agents
 
@@ -109,7 +109,7 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                   estimator: str = DEFAULT_ESTIMATOR,
                   kills: dict[int, int] | None = None, replan_delay: int = 0,
                   replanner: Replanner | None = None,
-                  stall_turns: int = STALL_TURNS, spare_turns: int | None = None,
+                  stall_turns: int = STALL_TURNS, spare_turns: int | None = SPARE_TURNS,
                   observe: Callable[[StepView], None] | None = None) -> InProcessRun:
     """Run the scenario in-process from a plan; return the outcome and the traces.
 
@@ -127,7 +127,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
         The agents' :attr:`~swarm_agent.core.AgentCore.stall_turns`.
     spare_turns : int, optional
         Turns a swarm reduced by a fault keeps its spares on its plan before it asks to
-        retire one (:class:`~swarm_agent.faults.StallWatch`; None: till it stalls).
+        retire one (:class:`~swarm_agent.faults.StallWatch`, default
+        :data:`~swarm_agent.faults.SPARE_TURNS`; None: never, only when it stalls).
     observe : callable, optional
         Called after every time-step with a :class:`StepView` (progress lines: a fig4 run
         with a death can take most of an hour; ``bench/bench_trace.py``'s traces). It must

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm_agent.core import AgentCore, STALL_TURNS
-from swarm_agent.faults import StallWatch
+from swarm_agent.faults import SPARE_TURNS, StallWatch
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import AgentEstimate, Waypoints
 from swarm_planner.degraded import Replanner
@@ -83,7 +83,7 @@ def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8
     scenario, plan = oct8
     replanner = Replanner(scenario, 3, time_limit=2000.0, spare_policy='retire_on_stall')
     run = run_inprocess(scenario, plan_into_the_wall(plan), seed=3, replanner=replanner,
-                        stall_turns=30)
+                        stall_turns=30, spare_turns=None)
     stalls = [e for e in run.events if e['event'] == 'stalled']
     replans = [e for e in run.events if e['event'] == 'replan']
     assert stalls and all(e['dead'] == [] for e in stalls)
@@ -93,6 +93,19 @@ def test_in_process_a_stalled_swarm_retires_its_spares_and_reaches_the_goal(oct8
     assert replan['stalled'] and replan['status'] == 'published'
     assert replan['step'] == stalls[0]['step'] + 1 and len(replan['retired']) == 1
     assert sorted(map(int, run.summary['retired'])) == replan['retired']
+    assert run.summary['reached'], run.summary
+    # With the default spare_turns the seven, reduced by the stall's retirement, also ask
+    # to retire their last spare SPARE_TURNS turns into the stall's plan; six then reach.
+    run = run_inprocess(scenario, plan_into_the_wall(plan), seed=3, stall_turns=30,
+                        replanner=Replanner(scenario, 3, time_limit=2000.0,
+                                            spare_policy='retire_on_stall'))
+    first, second = [e for e in run.events if e['event'] == 'replan']
+    assert (first['step'], first['retired']) == (replan['step'], replan['retired'])
+    assert second['dead'] == replan['retired'] and second['status'] == 'published'
+    assert second['stalled'] and second['mode'] == 'retire' and len(second['retired']) == 1
+    assert second['step'] - first['step'] >= SPARE_TURNS
+    assert sorted(map(int, run.summary['retired'])) == sorted(first['retired'] +
+                                                              second['retired'])
     assert run.summary['reached'], run.summary
     # Under 'keep' the same stall gets its answer, a failure, and the swarm stays stalled.
     kept = run_inprocess(scenario, plan_into_the_wall(plan), seed=3,
@@ -130,7 +143,8 @@ def test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stand
 def test_in_process_a_reduced_swarm_retires_its_spare_after_spare_turns(oct8):
     """Seven agents with one spare ask, after spare_turns turns on their plan, without it."""
     scenario, plan = oct8
-    kept = run_inprocess(scenario, plan, seed=0, kills={2: 30}, replanner=Replanner(scenario, 0))
+    kept = run_inprocess(scenario, plan, seed=0, kills={2: 30}, replanner=Replanner(scenario, 0),
+                         spare_turns=None)
     assert not [e for e in kept.events if e['event'] == 'spare_expired']
     assert not kept.summary['retired'] and kept.summary['reached'], kept.summary
     run = run_inprocess(scenario, plan, seed=0, kills={2: 30}, replanner=Replanner(scenario, 0),
