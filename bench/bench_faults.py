@@ -364,7 +364,7 @@ def main() -> None:
                            'run_scenario --spare-policy, after --extra)')
             p.add_argument('--spare-turns', type=int, default=SPARE_TURNS, metavar='TURNS',
                            help='turns a swarm reduced by a fault keeps its spares on its '
-                           f'plan before it asks to retire one (-1: never, only when it '
+                           'plan before it asks to retire one (-1: never, only when it '
                            f'stalls; default {SPARE_TURNS})')
             p.add_argument('--progress-every', type=int, default=250, metavar='STEPS',
                            help='a progress line on stderr every STEPS time-steps')

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_agent.faults import SPARE_TURNS
 from swarm_msgs_py.types import Configuration
 from swarm_planner.degraded import (choose_spares, DegradedError, fit_pose, goal_candidates,
                                     goal_keeping_retiree, held_sides, live_agents, reduce,
@@ -94,10 +95,14 @@ def main() -> None:
     parser.add_argument('--plan', type=Path, default=None)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--kill', action='append', default=[], help='AGENT@STEP')
-    parser.add_argument('--spare-turns', type=int, default=None, metavar='TURNS')
+    parser.add_argument('--spare-turns', type=int, default=SPARE_TURNS, metavar='TURNS',
+                        help=f'as the agents\' spare_turns (-1: never; default {SPARE_TURNS})')
     parser.add_argument('--save-requests', type=Path, default=None)
     parser.add_argument('--json', type=Path, default=None)
     args = parser.parse_args()
+    if args.spare_turns < -1:
+        parser.error(f'--spare-turns must be >= 0, or -1 for never, got {args.spare_turns}')
+    args.spare_turns = None if args.spare_turns == -1 else args.spare_turns
     if (args.requests is None) == (args.plan is None):
         parser.error('give either --requests or --plan (with --kill) to capture them')
     scenario = scenarios.load(args.scenario)
