@@ -618,8 +618,8 @@ def replan_roadmap(planner: LocalPlanner, reduced: Scenario, start: CState, time
 
 
 def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
-                   rng: np.random.Generator, time_limit: float, clock: str = REPLAN_CLOCK
-                   ) -> tuple[dict[str, Arc], PlanResult, Roadmap | None]:
+                   rng: np.random.Generator, time_limit: float, clock: str = REPLAN_CLOCK,
+                   turn: bool = True) -> tuple[dict[str, Arc], PlanResult, Roadmap | None]:
     """Run Swarm-CPRM from ``start``, levelled first if it lies beyond a bound.
 
     After a carrier's death the load sinks onto a free rod and tilts (fig4, kill 2@40: six
@@ -629,9 +629,9 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     planner (:meth:`~swarm_planner.local_planner.LocalPlanner.level`: a descent of the tilt
     that never makes a violated bound worse, every configuration checked). Where the sides
     the agents then stand on admit no goal (:func:`held_goal`), a side turn follows
-    (:func:`turn_sides`). The road map plans from where the legs end; the checks and the
-    bounds are the road map's own, and its way-points keep every agent's side where the legs
-    left it (:func:`replan_roadmap`).
+    (:func:`turn_sides`), if ``turn``. The road map plans from where the legs end; the
+    checks and the bounds are the road map's own, and its way-points keep every agent's side
+    where the legs left it (:func:`replan_roadmap`).
 
     Returns
     -------
@@ -648,7 +648,8 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     Raises
     ------
     DegradedError
-        No goal keeps the agents' sides, and no side turn reaches sides that admit one.
+        No goal keeps the agents' sides, and no side turn reaches sides that admit one (or
+        none was to be tried, ``turn`` False).
     """
     legs: dict[str, Arc] = {}
     first = start
@@ -661,7 +662,9 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
         first = leg.states[-1]
     try:
         goal = held_goal(planner, reduced, first)
-    except DegradedError:
+    except DegradedError as err:
+        if not turn:
+            raise DegradedError(f'{err}; a side turn waits for the last request') from None
         legs['turned'] = turn_sides(planner, reduced, first, rng)
         first = legs['turned'].states[-1]
         goal = held_goal(planner, reduced, first)
@@ -893,7 +896,13 @@ class Replanner:
                       'requester': request.requester, 'mode': mode, 'status': 'planning'}
             self.attempts.append(record)
             seed = self.seed + len(self.attempts)
+            asked = {a['requester'] for a in self.attempts if _key(a) == request.key}
         live = tuple(live_agents(self.scenario.n_agents, request.dead))
+        # A side turn (turn_sides) is the last resort of a set: its plan swings agents across
+        # their rods, and another belief's may need none (oct8free, kill 2@30, seed 1: the
+        # first belief's turned plan stalled with the true load at 51 deg, the sixth's,
+        # without a turn, reached; docs/RESULTS.md, faults, "Session 21").
+        turn = not self.retry or asked >= set(live)
         out = request.dead
         tic, cpu = time.monotonic(), time.process_time()
         try:
@@ -927,7 +936,7 @@ class Replanner:
                 planner.set_reserve([live.index(j) for j in reserve])
                 record['reserve'] = list(reserve)
             record['margins'] = margins
-            waypoints = self.search(planner, reduced, start, seed, record)
+            waypoints = self.search(planner, reduced, start, seed, record, turn)
         except (DegradedError, MoveError, RuntimeError) as err:
             with self._lock:
                 record.update(status='failed', planning_s=time.monotonic() - tic,
@@ -943,7 +952,7 @@ class Replanner:
             return dict(record), live, waypoints
 
     def search(self, planner: LocalPlanner, reduced: Scenario, start: CState, seed: int,
-               record: dict) -> Waypoints:
+               record: dict, turn: bool = True) -> Waypoints:
         """Plan one attempt with Swarm-CPRM, its notes in ``record``; return the plan.
 
         A start beyond a bound is levelled first (:func:`level_and_plan`). Where the set's
@@ -957,6 +966,8 @@ class Replanner:
         search went on (absent for a search of its own), ``vertices``: the road map's size
         when it ended, and ``time_steps``: the local planner's time-steps spent on it by then
         (:attr:`~swarm_planner.cprm.Roadmap.rounds`; the budget's unit by default).
+        ``turn``: whether a start whose sides admit no goal may be turned (:func:`turn_sides`;
+        :meth:`attempt` allows it for the last request of a set).
 
         Raises
         ------
@@ -973,7 +984,7 @@ class Replanner:
         else:
             rng = np.random.default_rng(seed)
             legs, result, roadmap = level_and_plan(planner, reduced, start, rng,
-                                                   self.time_limit, self.clock)
+                                                   self.time_limit, self.clock, turn)
             search = Search(record['requester'], record.get('margins', {}), start, legs,
                             roadmap, rng, result)
         record['vertices'] = search.result.vertices

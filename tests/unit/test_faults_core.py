@@ -687,6 +687,32 @@ def test_sides_that_admit_no_goal_are_turned_by_a_checked_leg_then_planned():
     assert not result.solved and 'time limit' in result.reason
 
 
+def test_a_side_turn_waits_for_the_last_request_of_the_set(monkeypatch):
+    # The seven recorded beliefs, each made to retire spare 6 (whose six need a turn): the
+    # first six attempts fail at once, the turn waiting; the seventh turns one agent (then
+    # its search runs out of its 1 ns budget).
+    fig4 = scenarios.load('fig4')
+    recorded = json.loads((DATA / 'fig4_spare_requests.json').read_text())
+    dead = tuple(recorded['dead'])
+
+    def spare_6(scenario, dead, agents, start, live, proposed):
+        reduced, _, state = reduce(scenario, sorted({*dead, 6}), agents, start.pose())
+        return 6, reduced, state
+
+    monkeypatch.setattr(degraded, 'goal_keeping_retiree', spare_6)
+    replanner = Replanner(fig4, seed=0, time_limit=1e-9, clock='cpu')
+    for request in recorded['requests']:
+        replanner.request(ReplanRequest(request['requester'], dead,
+                                        Configuration.from_vector(request['configuration']), True))
+    records = [record for record, _, _ in replanner.run()]
+    assert len(records) == 7 and all(r['retired'] == [6] for r in records)
+    assert all(r['status'] == 'failed' and 'a side turn waits for the last request' in r['error']
+               and 'turned' not in r for r in records[:6])
+    last = records[6]
+    assert last['status'] == 'failed' and 'time limit' in last['error']
+    assert np.count_nonzero(np.array(last['turned']['from']) != last['turned']['to']) == 1
+
+
 def test_sides_that_no_turn_can_fix_are_a_degraded_error(monkeypatch):
     reduced, planner, state = fig4_without_spare_6()
     level = planner.level(state, np.random.default_rng(0))

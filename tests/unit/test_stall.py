@@ -166,8 +166,8 @@ def test_in_process_a_reduced_swarm_retires_its_spare_after_spare_turns(oct8):
     class Failing(Replanner):
         """Searches every request as usual, then fails the stall's."""
 
-        def search(self, planner, reduced, start, seed, record):
-            waypoints = super().search(planner, reduced, start, seed, record)
+        def search(self, planner, reduced, start, seed, record, turn=True):
+            waypoints = super().search(planner, reduced, start, seed, record, turn)
             if record['stalled']:
                 raise RuntimeError('no plan (made to fail)')
             return waypoints
