@@ -322,7 +322,8 @@ def turn_sides(planner: LocalPlanner, scenario: Scenario, start: CState,
     it has, at a twist of :data:`TURN_TWISTS`; the local planner's arc from ``start``
     (Algorithm 1, every configuration checked) to the first admissible target that it reaches
     with those sides is the leg. The arcs together spend at most :data:`TURN_BUDGET`
-    time-steps.
+    time-steps. A re-plan turns only for the last request of its set, once every other
+    belief has failed without a turn (:meth:`Replanner.attempt`).
 
     Raises
     ------
