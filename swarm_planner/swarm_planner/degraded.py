@@ -82,6 +82,10 @@ class DegradedError(ValueError):
     """The agents left cannot carry the load (fewer than six, or no rod can take over)."""
 
 
+class TurnWaits(DegradedError):
+    """The agents' sides admit no goal, and a side turn is not to be tried yet."""
+
+
 def live_agents(n_agents: int, dead: Iterable[int]) -> list[int]:
     """Return the ids of the agents that are alive, in increasing order."""
     gone = {int(k) for k in dead}
@@ -322,8 +326,8 @@ def turn_sides(planner: LocalPlanner, scenario: Scenario, start: CState,
     it has, at a twist of :data:`TURN_TWISTS`; the local planner's arc from ``start``
     (Algorithm 1, every configuration checked) to the first admissible target that it reaches
     with those sides is the leg. The arcs together spend at most :data:`TURN_BUDGET`
-    time-steps. A re-plan turns only for the last request of its set, once every other
-    belief has failed without a turn (:meth:`Replanner.attempt`).
+    time-steps. A re-plan turns only once every request of its set has been tried without a
+    turn (:class:`Replanner`).
 
     Raises
     ------
@@ -649,8 +653,9 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
     Raises
     ------
     DegradedError
-        No goal keeps the agents' sides, and no side turn reaches sides that admit one (or
-        none was to be tried, ``turn`` False).
+        No goal keeps the agents' sides, and no side turn reaches sides that admit one.
+    TurnWaits
+        No goal keeps the agents' sides, and ``turn`` is False.
     """
     legs: dict[str, Arc] = {}
     first = start
@@ -665,7 +670,8 @@ def level_and_plan(planner: LocalPlanner, reduced: Scenario, start: CState,
         goal = held_goal(planner, reduced, first)
     except DegradedError as err:
         if not turn:
-            raise DegradedError(f'{err}; a side turn waits for the last request') from None
+            raise TurnWaits(f'{err}; a side turn waits till every request has been tried '
+                            f'without one') from None
         legs['turned'] = turn_sides(planner, reduced, first, rng)
         first = legs['turned'].states[-1]
         goal = held_goal(planner, reduced, first)
@@ -750,8 +756,11 @@ class Replanner:
     by the agents' estimation errors, and one of them may lie outside the admissible set
     (tilted beyond the bound, say) where another does not. So a request is not final: for each
     set of dead agents the untried requests are planned one after the other, the least tilted
-    belief first, until one gives a plan. Used by the planner node (from its worker thread)
-    and by the in-process runner, so both follow the same policy.
+    belief first, until one gives a plan. A belief whose sides admit no goal waits
+    (:class:`TurnWaits`); once every live agent's request has been tried, the waiting ones
+    are planned again, in the same order, with a side turn (:func:`turn_sides`). Used by the
+    planner node (from its worker thread) and by the in-process runner, so both follow the
+    same policy.
 
     Parameters
     ----------
@@ -812,6 +821,10 @@ class Replanner:
         #: whether it is a stall's: the set's next attempt goes on with it (:meth:`search`).
         self._timed_out: dict[tuple[str, bool], Search] = {}
         self._untried: dict[RequestKey, list[ReplanRequest]] = {}
+        #: The requests whose sides admit no goal, waiting for a second pass that may turn
+        #: them (:func:`turn_sides`) once every live agent's request has been tried.
+        self._waiting: dict[RequestKey, list[ReplanRequest]] = {}
+        self._turning: set[tuple[RequestKey, int]] = set()
         self._solved: set[RequestKey] = set()
         self._tilts: dict[tuple[tuple[int, ...], int], float] = {}
         # The node takes requests in its callbacks and plans them in a worker thread.
@@ -876,9 +889,17 @@ class Replanner:
         return self._tilts[key]
 
     def _next_request(self) -> ReplanRequest | None:
-        for key in sorted(self._untried, key=lambda k: (len(k[0]), k[1]), reverse=True):
-            queue = self._untried[key]
-            if key in self._solved or not queue:
+        keys = set(self._untried) | set(self._waiting)
+        for key in sorted(keys, key=lambda k: (len(k[0]), k[1]), reverse=True):
+            queue = self._untried.setdefault(key, [])
+            if key in self._solved:
+                continue
+            if not queue and self._waiting.get(key) and self._all_asked(key):
+                # The second pass: the beliefs that waited for a side turn, in order.
+                for r in self._waiting.pop(key):
+                    self._turning.add((key, r.requester))
+                    queue.append(r)
+            if not queue:
                 continue
             if self.order == 'tilt':
                 queue.sort(key=lambda r: (self._start_tilt(r), r.requester))
@@ -889,6 +910,11 @@ class Replanner:
             return request
         return None
 
+    def _all_asked(self, key: RequestKey) -> bool:
+        """Tell whether every live agent of a set has had an attempt for it."""
+        asked = {a['requester'] for a in self.attempts if _key(a) == key}
+        return asked >= set(live_agents(self.scenario.n_agents, key[0]))
+
     def attempt(self, request: ReplanRequest) -> tuple[dict, tuple[int, ...], Waypoints | None]:
         """Plan one request; return its record, the live agents and the plan (None: failed)."""
         with self._lock:
@@ -897,13 +923,12 @@ class Replanner:
                       'requester': request.requester, 'mode': mode, 'status': 'planning'}
             self.attempts.append(record)
             seed = self.seed + len(self.attempts)
-            asked = {a['requester'] for a in self.attempts if _key(a) == request.key}
+            # A side turn (turn_sides) is the last resort of a set: its plan swings agents
+            # across their rods, and another belief's may need none (oct8free, kill 2@30,
+            # seed 1: the first belief's turned plan stalled with the true load at 51 deg,
+            # the sixth's, without a turn, reached; docs/RESULTS.md, faults, "Session 21").
+            turn = not self.retry or (request.key, request.requester) in self._turning
         live = tuple(live_agents(self.scenario.n_agents, request.dead))
-        # A side turn (turn_sides) is the last resort of a set: its plan swings agents across
-        # their rods, and another belief's may need none (oct8free, kill 2@30, seed 1: the
-        # first belief's turned plan stalled with the true load at 51 deg, the sixth's,
-        # without a turn, reached; docs/RESULTS.md, faults, "Session 21").
-        turn = not self.retry or asked >= set(live)
         out = request.dead
         tic, cpu = time.monotonic(), time.process_time()
         try:
@@ -940,6 +965,8 @@ class Replanner:
             waypoints = self.search(planner, reduced, start, seed, record, turn)
         except (DegradedError, MoveError, RuntimeError) as err:
             with self._lock:
+                if isinstance(err, TurnWaits):
+                    self._waiting.setdefault(request.key, []).append(request)
                 record.update(status='failed', planning_s=time.monotonic() - tic,
                               cpu_s=time.process_time() - cpu, error=str(err))
             return dict(record), live, None
@@ -1010,8 +1037,8 @@ class Replanner:
         key = (tuple(sorted(int(i) for i in dead)), bool(stalled))
         with self._lock:
             mine = [a for a in self.attempts if _key(a) == key]
-            if not mine or self._untried.get(key) or any(a['status'] != 'failed'
-                                                         for a in mine):
+            if not mine or self._untried.get(key) or self._waiting.get(key) or any(
+                    a['status'] != 'failed' for a in mine):
                 return False
             tried = {a['requester'] for a in mine}
             return not self.retry or tried >= set(live_agents(self.scenario.n_agents, key[0]))

@@ -687,10 +687,11 @@ def test_sides_that_admit_no_goal_are_turned_by_a_checked_leg_then_planned():
     assert not result.solved and 'time limit' in result.reason
 
 
-def test_a_side_turn_waits_for_the_last_request_of_the_set(monkeypatch):
+def test_a_side_turn_waits_till_every_request_has_been_tried_without_one(monkeypatch):
     # The seven recorded beliefs, each made to retire spare 6 (whose six need a turn): the
-    # first six attempts fail at once, the turn waiting; the seventh turns one agent (then
-    # its search runs out of its 1 ns budget).
+    # seven attempts fail at once, waiting; the second pass, in the same order, turns one
+    # agent (its search then runs out of its 1 ns budget). The set is not exhausted while
+    # the requests wait.
     fig4 = scenarios.load('fig4')
     recorded = json.loads((DATA / 'fig4_spare_requests.json').read_text())
     dead = tuple(recorded['dead'])
@@ -704,13 +705,17 @@ def test_a_side_turn_waits_for_the_last_request_of_the_set(monkeypatch):
     for request in recorded['requests']:
         replanner.request(ReplanRequest(request['requester'], dead,
                                         Configuration.from_vector(request['configuration']), True))
-    records = [record for record, _, _ in replanner.run()]
-    assert len(records) == 7 and all(r['retired'] == [6] for r in records)
-    assert all(r['status'] == 'failed' and 'a side turn waits for the last request' in r['error']
-               and 'turned' not in r for r in records[:6])
-    last = records[6]
-    assert last['status'] == 'failed' and 'time limit' in last['error']
-    assert np.count_nonzero(np.array(last['turned']['from']) != last['turned']['to']) == 1
+    first = [replanner.attempt(replanner.next_request())[0] for _ in range(7)]
+    assert all(r['retired'] == [6] and r['status'] == 'failed' and 'turned' not in r
+               and 'a side turn waits till every request has been tried' in r['error']
+               for r in first)
+    assert not replanner.exhausted(dead, stalled=True)
+    second = [record for record, _, _ in replanner.run()]
+    assert [r['requester'] for r in second[:1]] == [first[0]['requester']]
+    assert second[0]['status'] == 'failed' and 'time limit' in second[0]['error']
+    turned = second[0]['turned']
+    assert np.count_nonzero(np.array(turned['from']) != turned['to']) == 1
+    assert len(second) == 7 and replanner.exhausted(dead, stalled=True)
 
 
 def test_sides_that_no_turn_can_fix_are_a_degraded_error(monkeypatch):
