@@ -711,7 +711,7 @@ def test_a_side_turn_waits_till_every_request_has_been_tried_without_one(monkeyp
                for r in first)
     assert not replanner.exhausted(dead, stalled=True)
     second = [record for record, _, _ in replanner.run()]
-    assert [r['requester'] for r in second[:1]] == [first[0]['requester']]
+    assert second[0]['requester'] == first[0]['requester']
     assert second[0]['status'] == 'failed' and 'time limit' in second[0]['error']
     turned = second[0]['turned']
     assert np.count_nonzero(np.array(turned['from']) != turned['to']) == 1
