@@ -17,11 +17,17 @@ rosbag2's rules (rosbag2_storage ``Rosbag2QoS``), written here for rclpy:
   a transient-local topic keeps the recorded depth (10 when discovery did not report one),
   because there the depth is what a late joiner receives. Infinite or unset durations stay
   unset.
+- overriding (:func:`read_overrides`, :func:`override_qos`): ``ros2 bag play
+  --qos-profile-overrides-path``'s YAML, ``{topic: {policy: value}}`` with the policies by
+  their short keys (``keep_all``, ``best_effort``, ...), ``depth``, the durations as ``{sec,
+  nsec}`` and ``avoid_ros_namespace_conventions``; a policy it leaves out keeps the value
+  that replay would have used.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from copy import copy
+from typing import Dict, Mapping, Sequence
 
 from rclpy.duration import Duration
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSLivelinessPolicy,
@@ -33,6 +39,10 @@ from swarm_msgs_py.bag.qos import DURABILITY, HISTORY, INFINITE, LIVELINESS, REL
 _INFINITE_NS = 9223372036854775807
 #: History depth of replayed volatile topics.
 PLAYBACK_DEPTH = 1000
+#: The policies an override sets by short key (``ros2 topic pub --help`` lists them).
+_POLICIES = {'history': QoSHistoryPolicy, 'reliability': QoSReliabilityPolicy,
+             'durability': QoSDurabilityPolicy, 'liveliness': QoSLivelinessPolicy}
+_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
 
 
 def _name(value: object, names: dict) -> str:
@@ -115,3 +125,74 @@ def describe(profile: QoSProfile) -> str:
         else f'keep_last({profile.depth})'
     return (f'{_name(profile.reliability, RELIABILITY)} '
             f'{_name(profile.durability, DURABILITY)} {history}')
+
+
+def _policy(topic: str, key: str, value: object) -> object:
+    """Convert one override entry to what :class:`QoSProfile` takes; ValueError if bad."""
+    where = f'QoS override of {topic}: {key}'
+    if key in _POLICIES:
+        kind = _POLICIES[key]
+        keys = [k for k in kind.short_keys() if k != 'unknown']
+        if not isinstance(value, str) or value.lower() not in keys:
+            raise ValueError(f'{where} must be one of {", ".join(keys)}, got {value!r}')
+        return kind.get_from_short_key(value.lower())
+    if key in _DURATIONS:
+        if not (isinstance(value, Mapping) and set(value) == {'sec', 'nsec'}
+                and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                        for v in value.values())):
+            raise ValueError(f'{where} must be {{sec: int, nsec: int}} (both >= 0), '
+                             f'got {value!r}')
+        return Duration(seconds=value['sec'], nanoseconds=value['nsec'])
+    if key == 'depth':
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise ValueError(f'{where} must be an integer >= 0, got {value!r}')
+        return value
+    if key == 'avoid_ros_namespace_conventions':
+        if not isinstance(value, bool):
+            raise ValueError(f'{where} must be true or false, got {value!r}')
+        return value
+    known = ', '.join([*_POLICIES, *_DURATIONS, 'depth', 'avoid_ros_namespace_conventions'])
+    raise ValueError(f'QoS override of {topic}: unknown key {key!r} (known: {known})')
+
+
+def read_overrides(document: object) -> Dict[str, Dict[str, object]]:
+    """Check a QoS overrides document and convert its values.
+
+    Parameters
+    ----------
+    document : object
+        The loaded YAML: a mapping of topic names (with or without a leading ``/``) to
+        mappings of policy names to values, as ``ros2 bag play --qos-profile-overrides-path``
+        reads them.
+
+    Returns
+    -------
+    dict
+        Topic name without its leading ``/`` -> {policy: value ready for QoSProfile}.
+
+    Raises
+    ------
+    ValueError
+        Not a mapping of mappings, an unknown policy, a value it cannot take.
+    """
+    if not isinstance(document, Mapping):
+        raise ValueError('QoS overrides must map topic names to policies, got '
+                         f'{type(document).__name__}')
+    overrides: Dict[str, Dict[str, object]] = {}
+    for topic, policies in document.items():
+        if not isinstance(topic, str) or not topic.strip('/'):
+            raise ValueError(f'QoS overrides: {topic!r} is not a topic name')
+        if not isinstance(policies, Mapping):
+            raise ValueError(f'QoS override of {topic} must map policies to values, got '
+                             f'{policies!r}')
+        overrides[topic.lstrip('/')] = {str(key): _policy(topic, str(key), value)
+                                        for key, value in policies.items()}
+    return overrides
+
+
+def override_qos(profile: QoSProfile, override: Mapping[str, object]) -> QoSProfile:
+    """Return a copy of ``profile`` with the policies of one topic's override set."""
+    profile = copy(profile)
+    for key, value in override.items():
+        setattr(profile, key, value)
+    return profile

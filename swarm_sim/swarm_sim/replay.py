@@ -3,13 +3,18 @@
 ::
 
     replay BAG [--rate R] [--loop] [--topics T ...] [--start-offset S] [--clock HZ]
-               [--wait-for-subscribers SECONDS]
+               [--qos-profile-overrides-path FILE] [--wait-for-subscribers SECONDS]
 
 BAG is a bag folder or a bare ``.mcap`` file, ours or one that real rosbag2 wrote. Messages
 are published in log-time order with the recorded spacing divided by ``--rate``, as the
 serialized bytes from the bag (no decode/encode), on the recorded topic names (a name
 without a leading ``/`` is relative to the node's namespace, the root), each with the QoS
-that its recorded publishers offered (:func:`swarm_sim.bag_qos.playback_qos`).
+that its recorded publishers offered (:func:`swarm_sim.bag_qos.playback_qos`), or as
+``--qos-profile-overrides-path FILE`` sets it: ``ros2 bag play``'s YAML, e.g.
+``{/c_strings: {history: keep_all}}`` (:func:`swarm_sim.bag_qos.read_overrides`). A topic
+recorded reliable, transient local and keep_last(1) is replayed so, as rosbag2 does: a
+sample that a reader has not acknowledged yet is overwritten by the next, and a loaded
+reader of a fast burst misses some; ``history: keep_all`` there delivers every one.
 
 A topic is published when its type is installed (importable as ``pkg.msg.Type``). It is
 skipped, with the reason logged, when the type is unknown here, when it is not CDR, or when
@@ -21,7 +26,8 @@ playback. ``--wait-for-subscribers SECONDS`` (not in ``ros2 bag play``) waits, a
 long, until every publisher has a matched subscription before the first message: it lets a
 test or a recorder that started first connect without any sleep.
 
-Bad input (missing or corrupt bag) prints one line on stderr and exits with status 1.
+Bad input (missing or corrupt bag, an overrides file that cannot be read or names an unknown
+policy or value) prints one line on stderr and exits with status 1.
 """
 
 from __future__ import annotations
@@ -31,9 +37,10 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Mapping, Optional, Sequence
 
 import rclpy
+import yaml
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -45,7 +52,7 @@ from rclpy.utilities import remove_ros_args
 from swarm_msgs_py.bag import BagError, BagReader, TopicInfo, message_class
 from swarm_msgs_py.bag.msgdefs import is_service_event_type
 
-from .bag_qos import describe, playback_qos
+from .bag_qos import describe, override_qos, playback_qos, read_overrides
 
 
 def plan_topics(reader: BagReader, selected: Optional[Sequence[str]] = None
@@ -106,6 +113,9 @@ class BagPlayer:
         Play again from the start when the end is reached.
     clock_hz : float
         Publish ``/clock`` at this rate [Hz]; 0 for none.
+    qos_overrides : mapping, optional
+        Topic name (without a leading ``/``) -> policies to set on its profile
+        (:func:`swarm_sim.bag_qos.read_overrides`); a topic not in the bag is warned of.
 
     Raises
     ------
@@ -115,7 +125,8 @@ class BagPlayer:
 
     def __init__(self, node: Node, reader: BagReader, *, rate: float = 1.0,
                  topics: Optional[Sequence[str]] = None, start_offset: float = 0.0,
-                 loop: bool = False, clock_hz: float = 0.0) -> None:
+                 loop: bool = False, clock_hz: float = 0.0,
+                 qos_overrides: Optional[Mapping[str, Mapping[str, object]]] = None) -> None:
         if not rate > 0.0:
             raise ValueError(f'--rate must be > 0, got {rate}')
         if start_offset < 0.0 or clock_hz < 0.0:
@@ -130,13 +141,17 @@ class BagPlayer:
         self.plan = plan_topics(reader, topics)
         self.publishers: Dict[str, Publisher] = {}
         log = node.get_logger()
+        overrides = dict(qos_overrides or {})
+        for name in sorted(set(overrides) - {n.lstrip('/') for n in reader.topics}):
+            log.warning(f'QoS override of /{name}: the bag has no such topic')
         for name, reason in self.plan.items():
             info = reader.topics[name]
             if reason is not None:
                 log.warning(f'skipping {name} ({info.bag_type}, {info.message_count} '
                             f'messages): {reason}')
                 continue
-            qos = playback_qos(info.offered_qos_profiles)
+            qos = override_qos(playback_qos(info.offered_qos_profiles),
+                               overrides.get(name.lstrip('/'), {}))
             self.publishers[name] = node.create_publisher(message_class(info.type), name, qos)
             log.info(f'publishing {name} ({info.type}, {info.message_count} messages, '
                      f'{describe(qos)})')
@@ -230,10 +245,28 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
                         help='start S seconds after the first message')
     parser.add_argument('--clock', type=float, default=0.0, metavar='HZ',
                         help='publish /clock at HZ (default: off)')
+    parser.add_argument('--qos-profile-overrides-path', metavar='FILE',
+                        help='YAML of QoS policies per topic that replace the recorded ones '
+                        '(as ros2 bag play)')
     parser.add_argument('--wait-for-subscribers', type=float, default=0.0,
                         metavar='SECONDS', help='wait at most SECONDS for every topic to '
                         'have a subscriber before playing')
     return parser.parse_args(argv)
+
+
+def _read_overrides_file(path: Optional[str]) -> Dict[str, Dict[str, object]]:
+    """Read ``--qos-profile-overrides-path``; ValueError saying what is wrong with it."""
+    if path is None:
+        return {}
+    try:
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+    except OSError as err:
+        raise ValueError(f'cannot read QoS overrides {path}: {err.strerror}') from err
+    except yaml.YAMLError as err:
+        raise ValueError(f'QoS overrides {path} are not YAML: '
+                         f'{str(err).splitlines()[0]}') from err
+    return read_overrides({} if document is None else document)
 
 
 def main(args: Optional[List[str]] = None) -> int:
@@ -241,9 +274,10 @@ def main(args: Optional[List[str]] = None) -> int:
     argv = remove_ros_args(sys.argv if args is None else ['replay'] + list(args))[1:]
     options = parse_args(argv)
     try:
+        overrides = _read_overrides_file(options.qos_profile_overrides_path)
         reader = BagReader(options.bag)
         reader.check()
-    except BagError as err:
+    except (BagError, ValueError) as err:
         print(f'replay: error: {err}', file=sys.stderr)
         return 1
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -252,7 +286,7 @@ def main(args: Optional[List[str]] = None) -> int:
         node = Node('replay')
         player = BagPlayer(node, reader, rate=options.rate, topics=options.topics,
                            start_offset=options.start_offset, loop=options.loop,
-                           clock_hz=options.clock)
+                           clock_hz=options.clock, qos_overrides=overrides)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: player.stop_event.set())
         if options.wait_for_subscribers > 0.0 and not player.wait_for_subscribers(

@@ -7,6 +7,7 @@ bounded.
 
 from __future__ import annotations
 
+import re
 import signal
 from pathlib import Path
 from typing import Callable, Dict, List
@@ -33,10 +34,11 @@ PUBLISHABLE: Dict[str, tuple] = {
                        '/array_topic': 'test_msgs/msg/Arrays'}),
     'bag_with_topics_and_service_events': (1.0, {'/test_topic1': 'test_msgs/msg/Strings',
                                                  '/test_topic2': 'test_msgs/msg/Strings'}),
-    # Both topics were recorded transient local, keep_last(1), and are replayed so (as
-    # rosbag2 does): a sample not yet acknowledged is overwritten by the next. At rate 1
-    # (c_strings: 50 messages in 0.22 s) a loaded machine's reader lost some; at 0.2 not.
-    'rewriter_b': (0.2, {'/a_empty': 'test_msgs/msg/Empty',
+    # Both topics were recorded transient local, keep_last(1): replayed so (as rosbag2
+    # does), a sample not yet acknowledged is overwritten by the next, and at rate 1
+    # (c_strings: 50 messages in 0.22 s) a loaded machine's reader lost some (at rate 0.2
+    # too, beside five benchmarks). Replayed keep_all (QOS_OVERRIDES) it loses none.
+    'rewriter_b': (1.0, {'/a_empty': 'test_msgs/msg/Empty',
                          '/c_strings': 'test_msgs/msg/Strings'}),
     'test_bag_for_seek': (1.0, {'/topic1': 'test_msgs/msg/BasicTypes'}),
     'topics_and_services': (1.0, {'/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
@@ -44,6 +46,8 @@ PUBLISHABLE: Dict[str, tuple] = {
     'nav2_turtlebot': (50.0, {'/odom': 'nav_msgs/msg/Odometry',
                               '/amcl_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped'}),
 }
+# sample -> replay's --qos-profile-overrides-path YAML (topics with and without the /).
+QOS_OVERRIDES = {'rewriter_b': 'a_empty: {history: keep_all}\n/c_strings: {history: keep_all}\n'}
 # Other nodes (replay itself, the test node) also publish on these: compare the bag's
 # messages as a subsequence of what arrives.
 SHARED_TOPICS = {'/rosout', '/parameter_events'}
@@ -94,8 +98,12 @@ def _delivered(expected: List[str], got: List[str], shared: bool) -> List[str]:
 @pytest.mark.parametrize('sample', sorted(PUBLISHABLE))
 def test_replay_delivers_every_publishable_message(
         sample: str, samples_dir: Path, ros_node: object, node_processes: Callable,
-        wait_until: Callable, executable: Callable) -> None:
+        wait_until: Callable, executable: Callable, tmp_path: Path) -> None:
     rate, topics = PUBLISHABLE[sample]
+    overrides = []
+    if sample in QOS_OVERRIDES:
+        (tmp_path / 'qos.yaml').write_text(QOS_OVERRIDES[sample])
+        overrides = ['--qos-profile-overrides-path', str(tmp_path / 'qos.yaml')]
     payloads = _bag_payloads(samples_dir / sample)
     expected = {t: _canonical(payloads.get(t, []), topics[t]) for t in topics}
     raw = _subscribe(ros_node, topics)
@@ -107,7 +115,7 @@ def test_replay_delivers_every_publishable_message(
         return received[topic]
 
     replay = node_processes([executable('replay'), str(samples_dir / sample), '--rate', str(rate),
-                             '--wait-for-subscribers', '30'], name='replay')
+                             '--wait-for-subscribers', '30', *overrides], name='replay')
 
     def complete() -> bool:
         return all(len(_delivered(expected[t], canonical_received(t), t in SHARED_TOPICS))
@@ -120,6 +128,10 @@ def test_replay_delivers_every_publishable_message(
         got = _delivered(expected[topic], canonical_received(topic), topic in SHARED_TOPICS)
         assert got == expected[topic], f'{sample} {topic}: {len(got)} of {len(expected[topic])}'
     log = replay.stderr()
+    if sample in QOS_OVERRIDES:
+        for topic in topics:  # recorded without the leading /
+            assert re.search(rf'publishing {topic[1:]} \({topics[topic]}, \d+ messages, '
+                             r'reliable transient_local keep_all\)', log), log
     assert 'skipping' not in log or sample in ('bag_with_topics_and_service_events',
                                                'topics_and_services', 'nav2_turtlebot')
 
