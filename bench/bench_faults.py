@@ -121,6 +121,17 @@ def shared_sigma(out: Path, n: int, agent: int) -> tuple[np.ndarray, np.ndarray]
     return np.array(steps)[order], np.array(sigma)[order]
 
 
+def first_stalls(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The first stall request of each set and round: its step, set, round and requester."""
+    seen: dict[tuple, dict[str, Any]] = {}
+    for e in events:
+        if e['event'] in ('stalled', 'spare_expired'):
+            seen.setdefault((tuple(e['dead']), e.get('round', 1)), {
+                'step': e['step'], 'dead': e['dead'], 'round': e.get('round', 1),
+                'why': e['event'], 'agent': e['agent']})
+    return list(seen.values())
+
+
 def checkpoint(args: argparse.Namespace, runs: list[dict[str, Any]]) -> None:
     """Write the runs so far to ``--json`` (``complete: false``): a stopped batch keeps them.
 
@@ -315,8 +326,8 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'max_tilt_deg': s['max_tilt_deg'], 'blocked_steps': s['blocked_steps'],
                      'takeovers': s.get('takeovers'),
                      'load_fell': s.get('load_fell'), 'retired': s.get('retired'),
-                     'replans': [{k: e.get(k) for k in ('dead', 'stalled', 'mode', 'requester',
-                                                        'status', 'cpu_s',
+                     'replans': [{k: e.get(k) for k in ('step', 'dead', 'stalled', 'mode',
+                                                        'requester', 'status', 'cpu_s',
                                                         'waypoints', 'margins', 'levelled',
                                                         'turned', 'retired', 'reserve', 'error',
                                                         'resumed', 'vertices', 'time_steps')
@@ -324,6 +335,7 @@ def inprocess(args: argparse.Namespace, work: Path) -> dict[str, Any]:
                      'stranded': [e for e in run.events if e['event'] == 'stranded'],
                      'recovered': [e for e in run.events if e['event'] == 'recovered'],
                      'stall_requests': sum(e['event'] == 'stalled' for e in run.events),
+                     'stalls': first_stalls(run.events),
                      'spare_expired': [e for e in run.events
                                        if e['event'] == 'spare_expired'][:1],
                      'mean_estimation_error_mm': float(run.estimation_error_mm().mean()),

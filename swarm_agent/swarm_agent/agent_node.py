@@ -43,10 +43,11 @@ Faults (issue 7)
   beacon goes dark, so the others carry on without it as without a dead agent).
 - A swarm that makes no progress on its plan for ``stall_turns`` turns (default
   :data:`swarm_agent.core.STALL_TURNS`; by the shared estimates) has stalled: the agent asks
-  once per set of dead agents for a plan from where it stands (a stall request,
-  :class:`swarm_agent.faults.StallWatch`; the sim holds its clock until the answer); the
-  answer under the planner's ``spare_policy`` ``retire_on_stall`` retires a spare, or, with
-  none left, is a plan for the same agents, which replaces the one they are on. With
+  for a plan from where it stands (a stall request, :class:`swarm_agent.faults.StallWatch`;
+  the sim holds its clock until the answer); the answer under the planner's
+  ``spare_policy`` ``retire_on_stall`` retires a spare, or, with none left, is a plan for
+  the same agents, which replaces the one they are on; stalled on that one too, it asks
+  again, up to :data:`swarm_planner.degraded.STALL_ROUNDS` times per set of dead agents. With
   ``spare_turns`` >= 0 (the default :data:`swarm_agent.faults.SPARE_TURNS`, 60; -1: never)
   a swarm reduced by a fault with a spare left asks the same once it has taken that many
   turns on its plan: the spare is retired (if a plan without it is found) while the swarm
@@ -553,10 +554,12 @@ class AgentNode(Node):
         if stall is not None:
             self.replan_pub.publish(request_to_msg(stall))
             why = self.stall_watch.asked[stall.dead]
-            self._event('stall_requested', None, k, dead=list(stall.dead), why=why)
+            self._event('stall_requested', None, k, dead=list(stall.dead), why=why,
+                        round=stall.stalled)
             self.get_logger().warning(
                 f'step {k}: ' + (f'no progress on the plan for {self.core.stall_turns} turns: '
-                                 'asking for a plan from here' if why == 'stalled' else
+                                 f'asking for a plan from here (round {stall.stalled})'
+                                 if why == 'stalled' else
                                  f'{self.stall_watch.spare_turns} turns on the plan with a '
                                  'spare: asking for a plan without it'))
         return PlanarStep(self.agent_id, delta, stamp_ns, release=core.last_release)

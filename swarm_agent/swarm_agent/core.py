@@ -162,6 +162,8 @@ class AgentCore:
         #: Turns taken on the current plan (:meth:`set_plan` counts afresh): how long a
         #: reduced swarm has kept its spares (:class:`swarm_agent.faults.StallWatch`).
         self.plan_turns = 0
+        #: Plans taken (:meth:`set_plan`): whether a plan came after a stall request.
+        self.plans_taken = 0
 
     # --- the filter (Sec. III) ---------------------------------------------------------------
 
@@ -204,6 +206,7 @@ class AgentCore:
                           for c in waypoints.configurations]
         self.target = min(1, len(self.waypoints) - 1)
         self.idle_turns, self._best_gap, self.plan_turns = 0, np.inf, 0
+        self.plans_taken += 1
 
     def has_plan(self) -> bool:
         """Tell whether the way-points have arrived."""

@@ -17,10 +17,12 @@ Pure Python and numpy, no rclpy.
   one filter (the full core's estimate). It holds still until the planner's re-plan for
   exactly that set of agents arrives.
 - :class:`StallWatch`: when the agent counts the swarm stalled on its plan
-  (:attr:`~swarm_agent.core.AgentCore.stalled`), it asks the planner once, for its set of
-  dead agents, for a plan from where the swarm stands (:attr:`~swarm_planner.degraded.
+  (:attr:`~swarm_agent.core.AgentCore.stalled`), it asks the planner, for its set of dead
+  agents, for a plan from where the swarm stands (:attr:`~swarm_planner.degraded.
   ReplanRequest.stalled`). A plan that retires a spare reaches it as a retirement does; with
-  no spare left, the plan is for the same agents and replaces theirs (:meth:`Takeover.offer`).
+  no spare left, the plan is for the same agents and replaces theirs (:meth:`Takeover.offer`),
+  and a swarm that stalls on it asks again, up to :data:`~swarm_planner.degraded.
+  STALL_ROUNDS` times per set.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from swarm_msgs_py.types import (AgentEstimate, CARRYING_AGENTS, Configuration, 
                                  Scenario, STEP_PERIOD_NS, Waypoints)
 from swarm_planner.cspace import MoveError
 from swarm_planner.degraded import (DegradedError, fit_pose, live_agents, reduce, ReplanRequest,
-                                    without_agents)
+                                    STALL_ROUNDS, without_agents)
 
 from .core import AgentCore, INITIAL_SIGMA
 
@@ -275,7 +277,10 @@ SPARE_TURNS: int | None = 60
 
 
 class StallWatch:
-    """Agent i's stall requests: at most one per set of dead agents (the empty set included).
+    """Agent i's stall requests, each after a plan came for the one before.
+
+    At most :data:`~swarm_planner.degraded.STALL_ROUNDS` per set of dead agents (the empty
+    set included).
 
     A stall request is sent when the agent counts the swarm stalled on its plan, or, with
     ``spare_turns``, when a swarm reduced by a fault with a spare (more than six agents
@@ -283,9 +288,13 @@ class StallWatch:
     ``spare_policy='retire_on_stall'`` either retires one spare: the spare has been a
     second death's stand-in while the plan after the first began, and six rigid carriers
     take the rest of the way. A retirement that finds no plan leaves the swarm on its plan
-    with its spare, and the set's stall request is then spent. fig4, kill 2@40, W = 60: the
-    retirement from mid-way was planned in 4 of 10 seeds, and the load reached the goal in
-    6 of 10 (docs/RESULTS.md, faults, "Session 19"); with the retiree one whose six admit a
+    with its spare, and the set's stall requests are then spent. A swarm that stalls again
+    on a stall's plan for the same agents (no spare left) asks again from where it stands,
+    the set's next round (:attr:`~swarm_planner.degraded.ReplanRequest.stalled`), up to
+    :data:`~swarm_planner.degraded.STALL_ROUNDS`; a round whose request found no plan is the
+    set's last. fig4, kill 2@40, W = 60: the retirement from mid-way was planned in 4 of 10
+    seeds, and the load reached the goal in 6 of 10 (docs/RESULTS.md, faults, "Session
+    19"); with the retiree one whose six admit a
     goal (:func:`swarm_planner.degraded.goal_keeping_retiree`) in 7 of 10 ("Session 20");
     with the sides turned where none admits a goal (:func:`swarm_planner.degraded.
     turn_sides`) in 8 of 10, the default since ("Session 21").
@@ -305,9 +314,12 @@ class StallWatch:
                              f'{spare_turns!r}')
         self.i = int(agent_id)
         self.spare_turns = None if spare_turns is None else int(spare_turns)
-        #: Why this agent asked, by the set of dead agents it asked for: ``'stalled'`` or
-        #: ``'spare_expired'`` (``spare_turns`` taken).
+        #: Why this agent asked last, by the set of dead agents it asked for: ``'stalled'``
+        #: or ``'spare_expired'`` (``spare_turns`` taken).
         self.asked: dict[tuple[int, ...], str] = {}
+        #: The stall requests sent, by set, and the plans its core had taken at the last.
+        self.rounds: dict[tuple[int, ...], int] = {}
+        self._plans_at: dict[tuple[int, ...], int] = {}
 
     def request(self, full: AgentCore, takeover: Takeover | None) -> ReplanRequest | None:
         """Return the stall request to send now, or None.
@@ -317,15 +329,17 @@ class StallWatch:
         """
         mind = full if takeover is None else takeover.core
         dead = () if takeover is None else takeover.dead
-        if dead in self.asked:
-            return None
+        done = self.rounds.get(dead, 0)
+        if done and (done >= STALL_ROUNDS or mind.plans_taken <= self._plans_at[dead]):
+            return None     # the last round's plan has not come (or will not)
         if mind.stalled:
             self.asked[dead] = 'stalled'
-        elif (self.spare_turns is not None and takeover is not None
+        elif (not done and self.spare_turns is not None and takeover is not None
               and len(takeover.live) > CARRYING_AGENTS and takeover.has_plan()
               and mind.plan_turns >= self.spare_turns):
             self.asked[dead] = 'spare_expired'
         else:
             return None
+        self.rounds[dead], self._plans_at[dead] = done + 1, mind.plans_taken
         configuration = full.configuration() if takeover is None else takeover.configuration()
-        return ReplanRequest(self.i, dead, configuration, stalled=True)
+        return ReplanRequest(self.i, dead, configuration, stalled=done + 1)

@@ -27,8 +27,8 @@ Messages (standard ``std_msgs/Float64MultiArray``, labelled segments, validated 
 - a **re-plan request** (an agent to the planner, ``/planner/replan_request``): dims
   ``requester`` (1), ``dead`` (m), ``c`` (5N), ``stalled`` (1); data: the requester's id, the
   dead agents' ids, the configuration it believes the swarm is in (Eq. 5, all N agents, the
-  dead ones where they stopped), then 1 if the swarm stalled on its plan (m may then be 0),
-  else 0;
+  dead ones where they stopped), then r >= 1 if the swarm stalled on its plan, the set's r-th
+  stall request (m may then be 0; at most :data:`STALL_ROUNDS`), else 0;
 - a **re-plan** (the planner to the agents, ``/planner/replan``, latched): dims ``live``
   (M), ``waypoint`` (W), ``c`` (5M), ``reserve`` (R); data: the live agents' ids, then the
   way-points of the reduced swarm, one Eq. 5 row each, in the order of ``live``, then the
@@ -406,16 +406,16 @@ RESUMES = 1
 #:   :meth:`swarm_sim.faults.FaultWorld.retire`).
 #:   Six agents, six carrying rods: every belief agrees with the truth on which rods carry.
 #:   A swarm that stalls on its plan is re-planned from where it stalled, the spares retired
-#:   likewise (once per set of agents, as below). The swarm has no spare left then: a
-#:   further carrier's death leaves five (the load falls).
+#:   likewise (up to :data:`STALL_ROUNDS` times per set of agents, as below). The swarm has
+#:   no spare left then: a further carrier's death leaves five (the load falls).
 #: - ``'retire_on_stall'``: keep the spares while the plan with them goes on; when the swarm
 #:   stalls on it (an agent's stall request, :attr:`ReplanRequest.stalled`,
 #:   :data:`swarm_agent.core.STALL_TURNS`), re-plan from where it stalled without one spare
 #:   (:func:`_slackest`; or another agent where the six left would admit no goal,
-#:   :func:`goal_keeping_retiree`), and so on at each stall while spares are left; with none left,
-#:   re-plan from where it stalled for the same agents (once per set of agents: a plan that
-#:   stalls again is kept). A second death finds a spare while the plan with the spares
-#:   goes well.
+#:   :func:`goal_keeping_retiree`), and so on at each stall while spares are left; with none
+#:   left, re-plan from where it stalled for the same agents (a plan that stalls again is
+#:   re-planned from there too, up to :data:`STALL_ROUNDS` times per set). A second death
+#:   finds a spare while the plan with the spares goes well.
 #: - ``'reserve'``: after a death, keep one spare as a *reserve* and retire the others: the
 #:   slackest (:func:`_slackest`), whose rod stays free and slack for the rest of the plan
 #:   (:attr:`~swarm_planner.local_planner.LocalPlanner.reserve`; the plan message names
@@ -938,7 +938,7 @@ class Replanner:
             c = request.configuration
             pose = fit_pose(self.scenario.platform, c)
             reduced, _, start = reduce(self.scenario, request.dead, c.agents, pose)
-            retired, reserve = choose_spares(start, live, mode, request.stalled,
+            retired, reserve = choose_spares(start, live, mode, bool(request.stalled),
                                              self.spare_policy)
             if request.stalled and not retired:
                 record['mode'] = 'keep'   # no spare left: from where it stands, as it is
@@ -1002,7 +1002,7 @@ class Replanner:
         RuntimeError
             No plan was found within the budget (:attr:`time_limit` of :attr:`clock`).
         """
-        key = (reduced.name, bool(record.get('stalled')))
+        key = (reduced.name, int(record.get('stalled', 0)))
         last = self._timed_out.pop(key, None)
         if last is not None and last.margins == record.get('margins'):
             last.result = last.roadmap.resume(last.rng, self.time_limit)
@@ -1021,20 +1021,20 @@ class Replanner:
             self._timed_out[key] = search
         return search.waypoints(reduced.name, record)
 
-    def exhausted(self, dead: Iterable[int], stalled: bool = False) -> bool:
+    def exhausted(self, dead: Iterable[int], stalled: int = 0) -> bool:
         """Tell whether the set ``dead`` will get no plan: no request of it is left to try.
 
         True once an attempt for the set has failed and none succeeded, none is running and
         none is queued, and no further request can come: every agent left has had its attempt
         (or, without ``retry``, the first attempt was final). An agent that never asks (its
         belief could not settle) keeps the set open; the sim's hold limit covers that.
-        ``stalled``: the set's stall requests instead (their failure leaves the swarm on its
-        plan, a death's ends the run). Every agent left counts the stall on the same shared
-        estimates, so every one is waited for here too: live, the requests come one by one,
-        and the first one's failure is not the answer (fig4 live, seed 0: the stall given up
-        at the first of seven beliefs).
+        ``stalled``: r >= 1, the set's r-th stall requests instead (their failure leaves the
+        swarm on its plan, a death's ends the run). Every agent left counts the stall on the
+        same shared estimates, so every one is waited for here too: live, the requests come
+        one by one, and the first one's failure is not the answer (fig4 live, seed 0: the
+        stall given up at the first of seven beliefs).
         """
-        key = (tuple(sorted(int(i) for i in dead)), bool(stalled))
+        key = (tuple(sorted(int(i) for i in dead)), int(stalled))
         with self._lock:
             mine = [a for a in self.attempts if _key(a) == key]
             if not mine or self._untried.get(key) or self._waiting.get(key) or any(
@@ -1053,13 +1053,20 @@ class Replanner:
 
 # --- messages ----------------------------------------------------------------------------------
 
-#: A request's key (:attr:`ReplanRequest.key`): the dead agents, and whether it is a stall's.
-RequestKey = tuple[tuple[int, ...], bool]
+#: A request's key (:attr:`ReplanRequest.key`): the dead agents, and 0 for a death's request
+#: or r for the set's r-th stall request.
+RequestKey = tuple[tuple[int, ...], int]
+#: The stall requests one set of dead agents makes at most (:attr:`ReplanRequest.stalled`):
+#: a swarm that stalls on the plan of its r-th stall request asks again from where it
+#: stands, up to this many times (before session 22 once: a plan that stalled again was kept;
+#: fig4, kill 2@40, seed 4: the six stalled on their stall's plan 0.71 m from the goal to
+#: the step limit, docs/RESULTS.md, faults, "Session 22").
+STALL_ROUNDS = 3
 
 
 def _key(record: dict) -> RequestKey:
     """Return the key of an attempt's record."""
-    return tuple(record['dead']), bool(record['stalled'])
+    return tuple(record['dead']), int(record['stalled'])
 
 
 @dataclass(frozen=True)
@@ -1073,20 +1080,21 @@ class ReplanRequest:
         Sorted. Empty only for a stall request.
     configuration : Configuration
         The requester's belief of the whole swarm (N agents, Eq. 5).
-    stalled : bool
-        The swarm made no progress on its plan (:data:`swarm_agent.core.STALL_TURNS`): a plan
-        from where it stands, without one spare if one is left
+    stalled : int
+        0 for a death's request; r >= 1 (at most :data:`STALL_ROUNDS`): the swarm made no
+        progress on its plan (:data:`swarm_agent.core.STALL_TURNS`), the set's r-th stall
+        request: a plan from where it stands, without one spare if one is left
         (``spare_policy='retire_on_stall'``).
     """
 
     requester: int
     dead: tuple[int, ...]
     configuration: Configuration
-    stalled: bool = False
+    stalled: int = 0
 
     @property
     def key(self) -> RequestKey:
-        """Return what the planner plans the request under: (dead, stalled)."""
+        """Return what the planner plans the request under: (dead, stalled round)."""
         return self.dead, self.stalled
 
 
@@ -1138,19 +1146,21 @@ def request_from_msg(msg: Float64MultiArray, n_agents: int) -> ReplanRequest:
     requester, dead, c, flag = np.split(data, np.cumsum(sizes)[:-1])
     who = _ids(requester, n_agents, 'requester')[0]
     gone = _ids(dead, n_agents, 'dead')
-    if flag[0] not in (0.0, 1.0):
-        raise ContractError('stalled', f'expected 0 or 1, got {flag[0]}')
-    stalled = bool(flag[0])
+    if flag[0] not in range(STALL_ROUNDS + 1):
+        raise ContractError('stalled', f'expected a whole number 0..{STALL_ROUNDS}, got '
+                            f'{flag[0]}')
+    stalled = int(flag[0])
     if (not gone and not stalled) or who in gone:
         raise ContractError('dead', f'expected dead agents other than the requester {who}, '
                             f'got {list(gone)}')
     return ReplanRequest(who, tuple(sorted(gone)), Configuration.from_vector(c), stalled)
 
 
-def failure_to_msg(dead: Sequence[int], stalled: bool = False) -> Float64MultiArray:
+def failure_to_msg(dead: Sequence[int], stalled: int = 0) -> Float64MultiArray:
     """Encode the planner's word that the set ``dead`` will get no plan (``REPLAN_FAILED``).
 
-    ``stalled``: the word is about the set's stall request (the swarm stays on its plan).
+    ``stalled``: r >= 1, the word is about the set's r-th stall request (the swarm stays on
+    its plan).
     """
     msg = Float64MultiArray()
     msg.layout.dim = _dims(('dead', len(dead)), ('stalled', 1))
@@ -1161,12 +1171,12 @@ def failure_to_msg(dead: Sequence[int], stalled: bool = False) -> Float64MultiAr
 def failure_from_msg(msg: Float64MultiArray, n_agents: int) -> RequestKey:
     """Decode and validate a re-plan failure; returns its key (the dead agents, stalled)."""
     sizes, data = _layout(msg, ('dead', 'stalled'))
-    if sizes[1] != 1 or sum(sizes) != data.size or data[-1] not in (0.0, 1.0) or (
-            sizes[0] == 0 and data[-1] == 0.0):
+    if sizes[1] != 1 or sum(sizes) != data.size or data[-1] not in range(STALL_ROUNDS + 1) \
+            or (sizes[0] == 0 and data[-1] == 0.0):
         raise ContractError('layout.dim', f'expected the dead agents (at least one unless '
-                            f'stalled) and a stalled flag of 0 or 1, got {sizes} for '
+                            f'stalled) and a stall round 0..{STALL_ROUNDS}, got {sizes} for '
                             f'{data.tolist()}')
-    return tuple(sorted(_ids(data[:-1], n_agents, 'dead'))), bool(data[-1])
+    return tuple(sorted(_ids(data[:-1], n_agents, 'dead'))), int(data[-1])
 
 
 def plan_to_msg(live: Sequence[int], waypoints: Waypoints, reserve: Sequence[int] = ()

@@ -149,8 +149,8 @@ class PlannerNode(Node):
                 if request is None:
                     self._worker = None
                     return
-            what = (f'{"for the stall " if request.stalled else ""}without agents '
-                    f'{list(request.dead)}')
+            what = (f'{f"for stall round {request.stalled} " if request.stalled else ""}'
+                    f'without agents {list(request.dead)}')
             self.get_logger().info(f'planning {what} from agent {request.requester}\'s belief')
             record, live, waypoints = self.replanner.attempt(request)
             self.write_result()

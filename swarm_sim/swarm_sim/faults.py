@@ -166,7 +166,8 @@ class ReplanHold:
     plan for its live agents is out, for at most ``limit`` seconds (wall clock; then it goes
     on, and the agents keep holding still until a plan comes). A stall request
     (:attr:`swarm_planner.degraded.ReplanRequest.stalled`) holds it likewise until it is
-    answered: by a plan that retires a spare, or the planner's word that none comes.
+    answered: by a plan (that retires a spare, or for the same agents), or the planner's word
+    that none comes; each round of a set's stall requests is held for once.
 
     Parameters
     ----------
@@ -180,23 +181,35 @@ class ReplanHold:
         self.limit = float(limit)
         self.requested: set[tuple[int, ...]] = set()
         self.planned: set[tuple[int, ...]] = set()
-        #: The sets of a stall request (the agents' dead, the retired among them) awaiting
+        #: The stall requests (the agents' dead, the retired among them; the round) awaiting
         #: their answer, and those answered (a late request of one is not waited for).
-        self.stalls: set[tuple[int, ...]] = set()
-        self.answered: set[tuple[int, ...]] = set()
+        self.stalls: set[tuple[tuple[int, ...], int]] = set()
+        self.answered: set[tuple[tuple[int, ...], int]] = set()
+        self._last_round: dict[tuple[int, ...], int] = {}
         self.since: float | None = None     #: when the current hold began [s, monotonic]
         self.holds = 0
         self.held_s = 0.0
         self.gave_up = 0
 
-    def stalled(self, dead: tuple[int, ...]) -> None:
-        """Hold for the stall request of the set ``dead``, until it is answered."""
-        if dead not in self.answered:
-            self.stalls.add(dead)
+    def stalled(self, dead: tuple[int, ...], stall_round: int = 1) -> None:
+        """Hold for the ``stall_round``-th stall request of the set ``dead``, till answered."""
+        self._last_round[dead] = max(self._last_round.get(dead, 0), stall_round)
+        if (dead, stall_round) not in self.answered:
+            self.stalls.add((dead, stall_round))
 
-    def answer_stalls(self, dead: tuple[int, ...] | None = None) -> None:
-        """Mark the stall request of ``dead`` answered (None: all of them, by a plan)."""
-        done = set(self.stalls) if dead is None else {dead}
+    def answer_stalls(self, dead: tuple[int, ...] | None = None,
+                      stall_round: int | None = None) -> None:
+        """Mark stall requests answered.
+
+        None: every pending one (a plan that retires a spare); ``dead``: that set's, its
+        ``stall_round`` (a failure) or every round asked so far (a plan for the same agents).
+        """
+        if dead is None:
+            done = set(self.stalls)
+        elif stall_round is None:
+            done = {(dead, r) for r in range(1, self._last_round.get(dead, 1) + 1)}
+        else:
+            done = {(dead, stall_round)}
         self.answered |= done
         self.stalls -= done
 

@@ -242,7 +242,8 @@ def run_inprocess(scenario: Scenario, plan: Waypoints, seed: int = 0,
                 stall = watches[i].request(agents[i], takeovers[i])
                 if stall is not None:
                     out.events.append({'event': watches[i].asked[stall.dead], 'agent': i,
-                                       'step': world.k, 'dead': list(stall.dead)})
+                                       'step': world.k, 'dead': list(stall.dead),
+                                       'round': stall.stalled})
                     replanner.request(stall)
             odometry = world.apply(i, delta, release)
             shared[i] = agents[i].predict(PlanarStep(i, odometry, t_next),

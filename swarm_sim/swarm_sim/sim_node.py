@@ -345,7 +345,7 @@ class SimNode(Node):
         except ContractError:
             return   # the planner counts and logs bad requests
         if request.stalled:
-            self.replan_hold.stalled(request.dead)
+            self.replan_hold.stalled(request.dead, request.stalled)
         else:
             self.replan_hold.requested.add(request.dead)
 
@@ -377,7 +377,7 @@ class SimNode(Node):
             return
         if stalled:
             # No plan from where the swarm stalled: it stays on its plan, the clock goes on.
-            self.replan_hold.answer_stalls(dead)
+            self.replan_hold.answer_stalls(dead, stalled)
             if self.held and not self._hold():
                 self._begin_step()
             return

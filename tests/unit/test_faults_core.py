@@ -25,7 +25,7 @@ from swarm_planner.degraded import (choose_spares, DEAD_BODY_HEIGHT, DegradedErr
                                     live_agents,
                                     plan_from_msg, plan_to_msg, reduce, replan_planner,
                                     Replanner, ReplanRequest, request_from_msg, request_to_msg,
-                                    RESERVE_SAMPLED, RESUMES,
+                                    RESERVE_SAMPLED, RESUMES, STALL_ROUNDS,
                                     retired_agents, spares, turn_sides, without_agents)
 from swarm_planner.local_planner import sides
 from swarm_planner.planner_node import load_plan_file
@@ -172,10 +172,13 @@ def test_replan_messages_round_trip_and_reject_what_is_malformed(oct8):
     with pytest.raises(ContractError):
         request_from_msg(bad, 8)
     # A stall request may name no dead agent; any other request must.
-    stall = request_from_msg(request_to_msg(ReplanRequest(2, (), c, stalled=True)), 8)
-    assert stall.stalled and stall.dead == () and stall.key == ((), True)
-    for flag, why in ((0.0, 'expected dead agents'), (0.5, 'expected 0 or 1')):
-        bad = request_to_msg(ReplanRequest(2, (), c, stalled=True))
+    stall = request_from_msg(request_to_msg(ReplanRequest(2, (), c, stalled=1)), 8)
+    assert stall.stalled == 1 and stall.dead == () and stall.key == ((), 1)
+    third = request_from_msg(request_to_msg(ReplanRequest(2, (5,), c, stalled=STALL_ROUNDS)), 8)
+    assert third.key == ((5,), STALL_ROUNDS)
+    for flag, why in ((0.0, 'expected dead agents'), (0.5, 'expected a whole number 0..'),
+                      (STALL_ROUNDS + 1.0, 'expected a whole number 0..')):
+        bad = request_to_msg(ReplanRequest(2, (), c, stalled=1))
         bad.data[-1] = flag
         with pytest.raises(ContractError, match=why):
             request_from_msg(bad, 8)
@@ -709,13 +712,13 @@ def test_a_side_turn_waits_till_every_request_has_been_tried_without_one(monkeyp
     assert all(r['retired'] == [6] and r['status'] == 'failed' and 'turned' not in r
                and 'a side turn waits till every request has been tried' in r['error']
                for r in first)
-    assert not replanner.exhausted(dead, stalled=True)
+    assert not replanner.exhausted(dead, stalled=1)
     second = [record for record, _, _ in replanner.run()]
     assert second[0]['requester'] == first[0]['requester']
     assert second[0]['status'] == 'failed' and 'time limit' in second[0]['error']
     turned = second[0]['turned']
     assert np.count_nonzero(np.array(turned['from']) != turned['to']) == 1
-    assert len(second) == 7 and replanner.exhausted(dead, stalled=True)
+    assert len(second) == 7 and replanner.exhausted(dead, stalled=1)
 
 
 def test_sides_that_no_turn_can_fix_are_a_degraded_error(monkeypatch):
@@ -859,9 +862,17 @@ def test_the_sim_holds_its_clock_for_a_stall_request_until_it_is_answered():
     assert not hold.hold([], [0, 1, 2, 3, 4, 5], 7.0)
     hold.stalled((6, 7))                                    # the six stall: no spare, a failure
     assert hold.hold([], [0, 1, 2, 3, 4, 5], 8.0)
-    hold.answer_stalls((6, 7))
+    hold.answer_stalls((6, 7))                              # their plan, for the same six
     assert not hold.hold([], [0, 1, 2, 3, 4, 5], 9.0)
-    assert hold.as_dict() == {'holds': 2, 'held_s': 7.0, 'gave_up': 0}
+    hold.stalled((6, 7))                                    # a late request of that round
+    assert not hold.hold([], [0, 1, 2, 3, 4, 5], 9.5)
+    hold.stalled((6, 7), 2)                                 # they stall on it: round 2
+    assert hold.hold([], [0, 1, 2, 3, 4, 5], 10.0)
+    hold.answer_stalls((6, 7), 2)                           # its failure
+    assert not hold.hold([], [0, 1, 2, 3, 4, 5], 11.0)
+    hold.stalled((6, 7), 2)
+    assert not hold.hold([], [0, 1, 2, 3, 4, 5], 12.0)
+    assert hold.as_dict() == {'holds': 3, 'held_s': 8.0, 'gave_up': 0}
 
 
 # --- the spare policy: retire the agents whose rods are free in the re-plan's start ------------

@@ -29,7 +29,7 @@ def test_each_attempt_is_in_the_result_file_before_the_node_ends(ros_context, tm
         start = load_plan_file(DATA / 'oct8free_plan.json', 8).configurations[0]
         for requester in (0, 1):
             # A stall's request, which 'keep' answers at once with a failure.
-            node._on_request(request_to_msg(ReplanRequest(requester, (), start, stalled=True)))
+            node._on_request(request_to_msg(ReplanRequest(requester, (), start, stalled=1)))
             worker = node._worker
             if worker is not None:
                 worker.join(timeout=60.0)

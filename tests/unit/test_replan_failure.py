@@ -11,7 +11,7 @@ from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import ContractError, LoadPose
 from swarm_planner.cprm import make_planner
 from swarm_planner.degraded import (failure_from_msg, failure_to_msg, live_agents, Replanner,
-                                    ReplanRequest)
+                                    ReplanRequest, STALL_ROUNDS)
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim.faults import FaultWorld
 from swarm_sim.inprocess import run_inprocess
@@ -69,11 +69,12 @@ def test_a_set_with_a_plan_or_an_attempt_left_is_not_given_up(oct8):
 
 
 def test_the_failure_message_round_trips_and_rejects_what_is_malformed():
-    assert failure_from_msg(failure_to_msg([5, 2]), 8) == ((2, 5), False)
-    assert failure_from_msg(failure_to_msg([], stalled=True), 8) == ((), True)
+    assert failure_from_msg(failure_to_msg([5, 2]), 8) == ((2, 5), 0)
+    assert failure_from_msg(failure_to_msg([], stalled=1), 8) == ((), 1)
+    assert failure_from_msg(failure_to_msg([3], stalled=STALL_ROUNDS), 8) == ((3,), STALL_ROUNDS)
     for data, why in (([0.0], 'at least one'), ([8.0, 0.0], 'agent ids in 0..7'),
                       ([2.0, 2.0, 0.0], 'repeated'), ([1.5, 0.0], 'agent ids'),
-                      ([2.0, 0.5], 'stalled flag')):
+                      ([2.0, 0.5], 'stall round'), ([2.0, STALL_ROUNDS + 1.0], 'stall round')):
         msg = failure_to_msg([2])
         msg.data = data
         msg.layout.dim[0].size = len(data) - 1
@@ -89,12 +90,12 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     """Only 'retire_on_stall' plans a stall; under 'keep' it fails at once, as its own set."""
     live = live_agents(oct8.n_agents, DEAD)
     keep = Replanner(oct8, seed=0, time_limit=3000.0, spare_policy='keep')
-    stall = ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration, stalled=True)
+    stall = ReplanRequest(live[0], DEAD, request(oct8, live[0]).configuration, stalled=1)
     keep.request(stall)
     (record, _, plan), = keep.run()
     assert plan is None and record['stalled'] and 'spare policy' in record['error']
     # Refused, but not given up while the other agents left may still ask.
-    assert not keep.exhausted(DEAD, stalled=True) and not keep.exhausted(DEAD)
+    assert not keep.exhausted(DEAD, stalled=1) and not keep.exhausted(DEAD)
     keep.request(request(oct8, live[0]))                 # the death's request: its own key
     assert [r['status'] for r, _, _ in keep.run()] == ['published']
 
@@ -104,7 +105,7 @@ def test_a_stall_request_is_answered_apart_from_the_deaths(oct8):
     # The spares of the stalled start are retired: the plan is for its six carriers.
     assert record['status'] == 'published' and len(record['retired']) == 1
     assert len(planned) == 6 and set(planned) | set(record['retired']) == set(live)
-    assert not adaptive.exhausted(DEAD, stalled=True)
+    assert not adaptive.exhausted(DEAD, stalled=1)
     adaptive.request(stall)                               # answered: not planned again
     assert adaptive.run() == []
 
@@ -115,7 +116,7 @@ def test_a_stall_retires_one_spare_or_every_spare_by_the_policy(oct8):
     s = planner.space.initial_state(oct8.start_pose, np.deg2rad(30.0))
     free = {int(i) for i in np.flatnonzero(~np.asarray(s.carrying, bool))}
     assert len(free) == oct8.n_agents - 6
-    stall = ReplanRequest(0, (), s.configuration(), stalled=True)
+    stall = ReplanRequest(0, (), s.configuration(), stalled=1)
     retired = {}
     for policy in ('retire_on_stall', 'retire'):
         replanner = Replanner(oct8, seed=0, **SPENT, spare_policy=policy)
@@ -138,10 +139,10 @@ def test_retire_on_stall_keeps_the_spares_after_a_death(oct8):
     assert all(r['status'] == 'failed' for r in done) and adaptive.exhausted(DEAD)
     # A stall is given up, as a death, once every agent left has asked and failed.
     for i in live:
-        adaptive.request(ReplanRequest(i, DEAD, request(oct8, i).configuration, stalled=True))
+        adaptive.request(ReplanRequest(i, DEAD, request(oct8, i).configuration, stalled=1))
         (stall,) = [r for r, _, _ in adaptive.run()]
         assert stall['mode'] == 'retire' and stall['status'] == 'failed'
-        assert adaptive.exhausted(DEAD, stalled=True) == (i == live[-1])
+        assert adaptive.exhausted(DEAD, stalled=1) == (i == live[-1])
 
 
 def test_only_the_failure_for_the_swarms_own_set_ends_the_run(oct8):

@@ -1,4 +1,4 @@
-"""A swarm that stalls on its plan (issue 7): the agent counts it, and asks once per set."""
+"""A swarm that stalls on its plan (issue 7): the agent counts it, and asks once per plan."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from swarm_agent.core import AgentCore, STALL_TURNS
 from swarm_agent.faults import SPARE_TURNS, StallWatch
 from swarm_msgs_py.scenario import load_scenario
 from swarm_msgs_py.types import AgentEstimate, Waypoints
-from swarm_planner.degraded import Replanner
+from swarm_planner.degraded import Replanner, STALL_ROUNDS
 from swarm_planner.planner_node import load_plan_file
 from swarm_sim.inprocess import run_inprocess
 
@@ -29,23 +29,35 @@ def peers_at(agents: np.ndarray, me: int) -> dict[int, AgentEstimate]:
             if j != me}
 
 
-def test_a_swarm_that_does_not_get_closer_is_counted_stalled_once(oct8):
+def test_a_swarm_that_does_not_get_closer_is_counted_stalled_once_per_plan(oct8):
     scenario, plan = oct8
     core = AgentCore(0, scenario)
     core.set_plan(plan)
     still = core.belief.agents.copy()   # nobody moves: the estimates stay at the start
-    for _ in range(STALL_TURNS):
+
+    def stall() -> None:
+        for _ in range(STALL_TURNS):
+            core.turn(peers_at(still, 0))
+            assert not core.stalled
         core.turn(peers_at(still, 0))
-        assert not core.stalled
-    core.turn(peers_at(still, 0))
-    assert core.stalled and core.idle_turns == STALL_TURNS
+        assert core.stalled and core.idle_turns == STALL_TURNS
+
+    stall()
     watch = StallWatch(0)
     first = watch.request(core, None)
-    assert first is not None and first.stalled and first.dead == () and first.requester == 0
+    assert first is not None and first.stalled == 1 and first.dead == () and first.requester == 0
     np.testing.assert_array_equal(first.configuration.agents, core.belief.agents)
-    assert watch.request(core, None) is None          # once for this set
-    core.set_plan(plan)                               # a new plan: counted afresh
-    assert not core.stalled
+    assert watch.request(core, None) is None          # once on this plan
+    for stall_round in range(2, STALL_ROUNDS + 1):
+        core.set_plan(plan)                           # the stall's plan: counted afresh
+        assert not core.stalled and watch.request(core, None) is None
+        stall()                                       # and stalled on too: the next round
+        again = watch.request(core, None)
+        assert again is not None and again.stalled == stall_round and again.dead == ()
+        assert watch.request(core, None) is None
+    core.set_plan(plan)
+    stall()
+    assert watch.request(core, None) is None, f'at most {STALL_ROUNDS} rounds per set'
 
 
 def test_a_swarm_that_gets_closer_is_not_stalled(oct8):
