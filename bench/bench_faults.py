@@ -122,7 +122,7 @@ def shared_sigma(out: Path, n: int, agent: int) -> tuple[np.ndarray, np.ndarray]
 
 
 def first_stalls(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The first stall request of each set and round: its step, set, round and requester."""
+    """Return the first stall request of each set and round: step, set, round, requester."""
     seen: dict[tuple, dict[str, Any]] = {}
     for e in events:
         if e['event'] in ('stalled', 'spare_expired'):
