@@ -152,6 +152,43 @@ def test_in_process_a_stalled_swarm_with_no_spare_is_planned_from_where_it_stand
     assert not kept.summary['reached']
 
 
+def test_in_process_a_swarm_that_stalls_on_its_stalls_plan_asks_again_up_to_the_rounds():
+    """The six stall on the stall's plan too: round 2 from there; at most STALL_ROUNDS."""
+    from swarm_planner.planner_node import plan_waypoints
+    scenario = load_scenario(DATA / 'short6.yaml')
+    wall = plan_into_the_wall(plan_waypoints(scenario, seed=0, time_limit=60.0), dy=0.5)
+
+    class Walling(Replanner):
+        """Plans as usual, then leads the stall rounds up to ``walled`` into the wall again."""
+
+        def __init__(self, walled: int) -> None:
+            super().__init__(scenario, 3, time_limit=2000.0)
+            self.walled = walled
+
+        def search(self, planner, reduced, start, seed, record, turn=True):
+            waypoints = super().search(planner, reduced, start, seed, record, turn)
+            return plan_into_the_wall(waypoints, dy=0.5) \
+                if record['stalled'] <= self.walled else waypoints
+
+    run = run_inprocess(scenario, wall, seed=3, stall_turns=30, replanner=Walling(1))
+    replans = [e for e in run.events if e['event'] == 'replan']
+    stalls = {e['round']: e['step'] for e in reversed(run.events) if e['event'] == 'stalled'}
+    published = [e for e in replans if e['status'] == 'published']
+    assert [e['stalled'] for e in published] == [1, 2], replans
+    assert {e['stalled'] for e in replans} == {1, 2} and all(e['dead'] == [] for e in replans)
+    assert [e['step'] for e in published] == [stalls[1] + 1, stalls[2] + 1]
+    assert stalls[2] - stalls[1] > 30                     # stalled afresh on round 1's plan
+    assert run.summary['reached'], run.summary
+    # Led into the wall every round: the rounds go on (here round 3's start could not be
+    # levelled: no plan, the set's last), never past STALL_ROUNDS.
+    stuck = run_inprocess(scenario, wall, seed=3, stall_turns=30, max_steps=stalls[2] + 90,
+                          replanner=Walling(STALL_ROUNDS))
+    rounds = {e['stalled'] for e in stuck.events if e['event'] == 'replan'}
+    assert rounds == set(range(1, STALL_ROUNDS + 1)) and STALL_ROUNDS == 3
+    assert max(e['round'] for e in stuck.events if e['event'] == 'stalled') == STALL_ROUNDS
+    assert not stuck.summary['reached']
+
+
 def test_in_process_a_reduced_swarm_retires_its_spare_after_spare_turns(oct8):
     """Seven agents with one spare ask, after spare_turns turns on their plan, without it."""
     scenario, plan = oct8
