@@ -294,10 +294,10 @@ class StallWatch:
     :data:`~swarm_planner.degraded.STALL_ROUNDS`; a round whose request found no plan is the
     set's last. fig4, kill 2@40, W = 60: the retirement from mid-way was planned in 4 of 10
     seeds, and the load reached the goal in 6 of 10 (docs/RESULTS.md, faults, "Session
-    19"); with the retiree one whose six admit a
-    goal (:func:`swarm_planner.degraded.goal_keeping_retiree`) in 7 of 10 ("Session 20");
-    with the sides turned where none admits a goal (:func:`swarm_planner.degraded.
-    turn_sides`) in 8 of 10, the default since ("Session 21").
+    19"); with the retiree one whose six admit a goal (:func:`swarm_planner.degraded.
+    goal_keeping_retiree`) in 7 of 10 ("Session 20"); with the sides turned where none
+    admits a goal (:func:`swarm_planner.degraded.turn_sides`) in 8 of 10, the default since
+    ("Session 21").
 
     Parameters
     ----------
