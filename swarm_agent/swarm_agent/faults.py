@@ -267,10 +267,10 @@ class Takeover:
 
 #: The default of :class:`StallWatch`'s ``spare_turns`` (the agent node's ``spare_turns``,
 #: where -1 stands for None, never): a swarm reduced by a fault asks to retire a spare 60
-#: turns into its plan. fig4 in-process, seeds 0-9 (docs/RESULTS.md, faults, "Session 21"):
-#: one death (kill 2@40) 8 of 10 with it (at least 7 of 10 with the side turn in its second
-#: pass, two seeds not re-run), against 2 of 10 till it stalls (session 17); oct8free, one
-#: death, 10 of 10 (9 of 10 till it stalls);
+#: turns into its plan. fig4 in-process, seeds 0-9 (docs/RESULTS.md, faults, "Session 21",
+#: "Session 22"): one death (kill 2@40) 10 of 10 with it and the stall rounds (9 of 10
+#: without them), against 2 of 10 till it stalls (session 17); oct8free, one death, 10 of
+#: 10 (9 of 10 till it stalls);
 #: without a fault no swarm is reduced and the ten runs are the same; two deaths 40 steps
 #: apart are the same runs (the second death comes before the 60 turns).
 SPARE_TURNS: int | None = 60
@@ -296,8 +296,8 @@ class StallWatch:
     seeds, and the load reached the goal in 6 of 10 (docs/RESULTS.md, faults, "Session
     19"); with the retiree one whose six admit a goal (:func:`swarm_planner.degraded.
     goal_keeping_retiree`) in 7 of 10 ("Session 20"); with the sides turned where none
-    admits a goal (:func:`swarm_planner.degraded.turn_sides`) in 8 of 10, the default since
-    ("Session 21").
+    admits a goal (:func:`swarm_planner.degraded.turn_sides`) in 9 of 10, the default since
+    ("Session 21", "Session 22"); with the stall rounds in 10 of 10 ("Session 22").
 
     Parameters
     ----------
