@@ -126,8 +126,8 @@ def first_stalls(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     seen: dict[tuple, dict[str, Any]] = {}
     for e in events:
         if e['event'] in ('stalled', 'spare_expired'):
-            seen.setdefault((tuple(e['dead']), e.get('round', 1)), {
-                'step': e['step'], 'dead': e['dead'], 'round': e.get('round', 1),
+            seen.setdefault((tuple(e['dead']), e['round']), {
+                'step': e['step'], 'dead': e['dead'], 'round': e['round'],
                 'why': e['event'], 'agent': e['agent']})
     return list(seen.values())
 

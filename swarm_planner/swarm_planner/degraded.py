@@ -995,14 +995,14 @@ class Replanner:
         when it ended, and ``time_steps``: the local planner's time-steps spent on it by then
         (:attr:`~swarm_planner.cprm.Roadmap.rounds`; the budget's unit by default).
         ``turn``: whether a start whose sides admit no goal may be turned (:func:`turn_sides`;
-        :meth:`attempt` allows it for the last request of a set).
+        :meth:`attempt` allows it in a set's second pass, or always without ``retry``).
 
         Raises
         ------
         RuntimeError
             No plan was found within the budget (:attr:`time_limit` of :attr:`clock`).
         """
-        key = (reduced.name, int(record.get('stalled', 0)))
+        key = (reduced.name, int(record['stalled']))
         last = self._timed_out.pop(key, None)
         if last is not None and last.margins == record.get('margins'):
             last.result = last.roadmap.resume(last.rng, self.time_limit)
@@ -1040,8 +1040,7 @@ class Replanner:
             if not mine or self._untried.get(key) or self._waiting.get(key) or any(
                     a['status'] != 'failed' for a in mine):
                 return False
-            tried = {a['requester'] for a in mine}
-            return not self.retry or tried >= set(live_agents(self.scenario.n_agents, key[0]))
+            return not self.retry or self._all_asked(key)
 
     def run(self) -> list[tuple[dict, tuple[int, ...], Waypoints | None]]:
         """Plan the queued requests until each set has a plan or no request is left."""

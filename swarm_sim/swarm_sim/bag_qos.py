@@ -142,7 +142,7 @@ def _policy(topic: str, key: str, value: object) -> object:
                         for v in value.values())):
             raise ValueError(f'{where} must be {{sec: int, nsec: int}} (both >= 0), '
                              f'got {value!r}')
-        return Duration(seconds=value['sec'], nanoseconds=value['nsec'])
+        return _duration((value['sec'], value['nsec']))
     if key == 'depth':
         if not isinstance(value, int) or isinstance(value, bool) or value < 0:
             raise ValueError(f'{where} must be an integer >= 0, got {value!r}')

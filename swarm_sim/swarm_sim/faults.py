@@ -185,7 +185,6 @@ class ReplanHold:
         #: their answer, and those answered (a late request of one is not waited for).
         self.stalls: set[tuple[tuple[int, ...], int]] = set()
         self.answered: set[tuple[tuple[int, ...], int]] = set()
-        self._last_round: dict[tuple[int, ...], int] = {}
         self.since: float | None = None     #: when the current hold began [s, monotonic]
         self.holds = 0
         self.held_s = 0.0
@@ -193,7 +192,6 @@ class ReplanHold:
 
     def stalled(self, dead: tuple[int, ...], stall_round: int = 1) -> None:
         """Hold for the ``stall_round``-th stall request of the set ``dead``, till answered."""
-        self._last_round[dead] = max(self._last_round.get(dead, 0), stall_round)
         if (dead, stall_round) not in self.answered:
             self.stalls.add((dead, stall_round))
 
@@ -207,7 +205,8 @@ class ReplanHold:
         if dead is None:
             done = set(self.stalls)
         elif stall_round is None:
-            done = {(dead, r) for r in range(1, self._last_round.get(dead, 1) + 1)}
+            asked = max((r for d, r in self.stalls | self.answered if d == dead), default=1)
+            done = {(dead, r) for r in range(1, asked + 1)}
         else:
             done = {(dead, stall_round)}
         self.answered |= done
